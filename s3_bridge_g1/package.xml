@@ -1,0 +1,18 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>s3_bridge_g1</name>
+  <version>0.1.0</version>
+  <description>G1 bridge and the simulated G1 speaking unitree_hg LowCmd/LowState.</description>
+  <maintainer email="s3-dev@example.com">S3 developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>s3_msgs</exec_depend>
+  <exec_depend>unitree_hg</exec_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,3 @@
+# One free-form request option, e.g. key "retargeters", value "direction,position".
+string key
+string value

@@ -1,0 +1,13 @@
+# The selector's decision for one request: the chosen candidate and every outcome it ranked.
+std_msgs/Header header
+string request_id
+string prompt
+bool has_choice            # false: no candidate may be executed (reason says why)
+uint32 chosen_index        # candidate index of the choice
+string chosen_retargeter
+string reason              # how it was chosen, or why none was
+RolloutOutcome[] outcomes  # the table of all outcomes of the request
+# The other arms of the paper, for reporting.
+uint32 first_sample_index  # candidate 0
+int32 kinematic_best_index # best by the kinematic risk features, -1 if not computed
+bool oracle_any_pass       # whether any candidate passed the gate (oracle any-of-N)

@@ -1,0 +1,1 @@
+"""Selector node: ranks rollout outcomes and streams the chosen clip (later issue)."""

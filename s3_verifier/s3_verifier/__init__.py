@@ -1,0 +1,1 @@
+"""Verifier node: MuJoCo rollouts of references under the tracking policy (issue 5)."""

@@ -1,0 +1,139 @@
+"""The commands behind ``./s3`` once the environment is set up (see :mod:`s3.bootstrap`).
+
+No rclpy here: ROS work happens in the node processes this starts.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from s3.assets import repo_root
+from s3.bootstrap import COMMANDS, usage
+from s3.errors import S3Error
+
+NOT_YET = (
+    ("generator (procedural text-to-motion, file/BVH input)", "issue 3"),
+    ("retargeters (direction-matching IK, position-matching)", "issue 4"),
+    ("verifier pool (rollouts, SONIC policy interface, criteria and gate)", "issue 5"),
+    ("model-based whole-body controller (the verifier's weight-free default policy)", "issue 6"),
+    ("MoMask generator backend", "issue 7"),
+    ("selector, clip streaming with stance blends, G1 bridge with arming/e-stop, MCAP recorder",
+     "later issues"),
+)
+
+
+def cmd_test(args: list[str]) -> int:
+    root = repo_root()
+    cmd = [sys.executable, "-m", "pytest", *(args or [])]
+    return subprocess.call(cmd, cwd=root)
+
+
+def cmd_launch(args: list[str]) -> int:
+    from s3.launcher import Launcher, load_launch_file
+    if len(args) != 1:
+        print("usage: ./s3 launch FILE.yaml", file=sys.stderr)
+        return 2
+    try:
+        specs = load_launch_file(args[0])
+    except S3Error as exc:
+        print(f"./s3 launch: {exc}", file=sys.stderr)
+        return 2
+    return Launcher(specs).run().exit_code
+
+
+def _settle(g1, band_on: bool, seconds: float) -> tuple[float, tuple[bool, bool], float | None]:
+    """PD at the default stance; returns (pelvis height, feet contact, time the pelvis fell)."""
+    import mujoco
+
+    from s3 import g1_spec
+    from s3.elastic_band import ElasticBand
+    from s3.pd_control import PDCommand, apply_pd
+    data = g1.make_data()
+    band = ElasticBand(g1.pelvis_id, anchor=np.array([0.0, 0.0, g1.nominal_pelvis_height]),
+                       enabled=band_on)
+    cmd = PDCommand(q_target=g1_spec.DEFAULT_STANCE.copy())
+    fell_at = None
+    for _ in range(int(seconds / g1.dt)):
+        apply_pd(g1, data, cmd)
+        band.apply(g1.model, data)
+        mujoco.mj_step(g1.model, data)
+        if fell_at is None and data.qpos[2] < 0.5:
+            fell_at = float(data.time)
+    return float(data.qpos[2]), g1.feet_in_contact(data), fell_at
+
+
+def _render(g1, path: Path) -> str:
+    from s3.render import render_stance
+    try:
+        render_stance(g1, path)
+    except S3Error as exc:
+        return f"no picture: {exc}"
+    return f"picture of the G1 at the default stance: {path}"
+
+
+def cmd_demo(args: list[str]) -> int:
+    from s3 import g1_spec
+    from s3.g1_model import load_g1
+    from s3.launcher import Launcher, load_launch_file
+    from s3.unitree_crc import MotorCommand, lowcmd_crc
+
+    root = repo_root()
+    out = root / "out" / "demo"
+    out.mkdir(parents=True, exist_ok=True)
+    print("S3 demo: what exists of the pipeline today, run end to end on the embedded defaults.\n")
+
+    t0 = time.perf_counter()
+    g1 = load_g1()
+    m = g1.model
+    print(f"1. G1 model: {g1.source}")
+    print(f"   {len(g1_spec.JOINT_NAMES)} actuated joints in Unitree motor order, "
+          f"{m.body_subtreemass[1]:.2f} kg, physics {1.0 / g1.dt:.0f} Hz, "
+          f"nominal standing pelvis height {g1.nominal_pelvis_height:.3f} m "
+          f"(loaded in {time.perf_counter() - t0:.2f} s)")
+    height, feet, _ = _settle(g1, band_on=True, seconds=2.0)
+    print(f"   PD at the default stance on the elastic band, 2 s: pelvis {height:.3f} m "
+          f"({(height - g1.nominal_pelvis_height) * 100:+.1f} cm), feet in contact "
+          f"left={feet[0]} right={feet[1]}")
+    height, feet, fell_at = _settle(g1, band_on=False, seconds=3.0)
+    fall = f"falls at t = {fell_at:.2f} s" if fell_at is not None else "stays up"
+    print(f"   PD alone without the band {fall} (pelvis {height:.2f} m after 3 s): "
+          "balance is the tracking policy's job, which is not there yet (issues 5 and 6)")
+    print(f"   {_render(g1, out / 'g1_stance.png')}")
+
+    zero = lowcmd_crc(0, 0, [MotorCommand()] * 35)
+    print(f"\n2. unitree_hg LowCmd CRC-32/MPEG-2 of an all-zero command: 0x{zero:08x}")
+
+    launch = root / "s3_bridge_g1" / "launch" / "sim_hold_stance.yaml"
+    print(f"\n3. ROS 2 graph from {launch.relative_to(root)}: the simulated G1 (MuJoCo behind "
+          "/lowcmd and /lowstate) and a commander holding the stance with signed LowCmds")
+    result = Launcher(load_launch_file(launch)).run()
+    ok = result.failed_node == "hold_stance" and result.node_exit_code == 0
+    print(f"   graph {'ran' if ok else 'FAILED'}: {result.reason}")
+
+    print("\nNot there yet (so no prompt is turned into a motion by this demo):")
+    for what, where in NOT_YET:
+        print(f"   - {what}: {where}")
+    return 0 if ok else 1
+
+
+def main(argv: list[str]) -> int:
+    handlers = {"test": cmd_test, "demo": cmd_demo, "launch": cmd_launch}
+    if not argv or argv[0] not in COMMANDS or argv[0] not in handlers:
+        print(usage(), file=sys.stderr)
+        return 2
+    os.environ.setdefault("S3_ROOT", str(repo_root()))
+    try:
+        return handlers[argv[0]](argv[1:])
+    except S3Error as exc:
+        print(f"./s3 {argv[0]}: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

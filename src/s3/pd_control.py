@@ -1,0 +1,45 @@
+"""The explicit joint PD law every S3 policy actuates through, once per physics step.
+
+``tau = clip(tau_ff + kp (q_target - q) + kd (dq_target - dq), -effort, +effort)``, the law of
+Unitree's motor drivers and of SONIC's sim2sim (research/sonic.md, section 4.3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from s3 import g1_spec
+from s3.g1_model import G1Model
+
+
+@dataclass
+class PDCommand:
+    """One joint-space command, all (29,) in MuJoCo order.
+
+    Attributes:
+        q_target: rad.  dq_target: rad/s.  tau_ff: N m feed-forward.
+        kp: N m/rad.  kd: N m s/rad (defaults: SONIC's gains).
+    """
+
+    q_target: np.ndarray
+    dq_target: np.ndarray = field(default_factory=lambda: np.zeros(g1_spec.NUM_JOINTS))
+    tau_ff: np.ndarray = field(default_factory=lambda: np.zeros(g1_spec.NUM_JOINTS))
+    kp: np.ndarray = field(default_factory=lambda: g1_spec.KP.copy())
+    kd: np.ndarray = field(default_factory=lambda: g1_spec.KD.copy())
+
+
+def pd_torque(cmd: PDCommand, q: np.ndarray, dq: np.ndarray,
+              effort_limit: np.ndarray = g1_spec.EFFORT_LIMIT) -> np.ndarray:
+    """(29,) N m joint torques of the PD law for joint state ``q`` (rad), ``dq`` (rad/s)."""
+    tau = cmd.tau_ff + cmd.kp * (cmd.q_target - q) + cmd.kd * (cmd.dq_target - dq)
+    return np.clip(tau, -effort_limit, effort_limit)
+
+
+def apply_pd(g1: G1Model, data: mujoco.MjData, cmd: PDCommand) -> np.ndarray:
+    """Write the PD torques for ``data``'s current state into ``data.ctrl``; returns them."""
+    tau = pd_torque(cmd, data.qpos[g1.qpos_adr], data.qvel[g1.dof_adr])
+    data.ctrl[g1.actuator_ids] = tau
+    return tau

@@ -1,0 +1,48 @@
+"""Offscreen pictures of the G1 (MuJoCo's renderer; ``MUJOCO_GL=osmesa`` on CPU machines)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from s3.errors import SetupError
+from s3.g1_model import G1Model
+
+
+def render_frame(g1: G1Model, data: mujoco.MjData, width: int = 640, height: int = 480,
+                 distance: float = 2.6, azimuth: float = 135.0, elevation: float = -15.0
+                 ) -> np.ndarray:
+    """(height, width, 3) uint8 RGB image of ``data``, camera tracking the pelvis."""
+    os.environ.setdefault("MUJOCO_GL", "osmesa")
+    try:
+        renderer = mujoco.Renderer(g1.model, height=height, width=width)
+    except Exception as exc:  # no GL backend: name the fix
+        raise SetupError(f"offscreen rendering is unavailable ({exc}); install libosmesa6 "
+                         "and set MUJOCO_GL=osmesa (./s3 does both when it can)") from exc
+    try:
+        camera = mujoco.MjvCamera()
+        camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+        camera.trackbodyid = g1.pelvis_id
+        camera.distance, camera.azimuth, camera.elevation = distance, azimuth, elevation
+        renderer.update_scene(data, camera=camera)
+        return renderer.render().copy()
+    finally:
+        renderer.close()
+
+
+def save_png(image: np.ndarray, path: str | Path) -> Path:
+    """Write an RGB image (H, W, 3) uint8 as PNG."""
+    from PIL import Image
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(image).save(path)
+    return path
+
+
+def render_stance(g1: G1Model, path: str | Path) -> Path:
+    """Picture of the G1 standing at its default stance."""
+    data = g1.make_data()
+    return save_png(render_frame(g1, data), path)
