@@ -9,6 +9,7 @@ as the real robot does not act on them either.
 from __future__ import annotations
 
 import sys
+import time
 
 import rclpy
 from rclpy.node import Node
@@ -33,6 +34,7 @@ class SimG1Node(Node):
         g1 = load_g1(G1ModelConfig(mjcf=mjcf or None))
         self.sim = SimulatedG1(g1, band=bool(band))
         self.rejected = 0
+        self._last_warning: dict[str, float] = {}
         qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
         self.state_pub = self.create_publisher(LowState, "lowstate", qos)
         self.create_subscription(LowCmd, "lowcmd", self.on_lowcmd, qos)
@@ -43,18 +45,21 @@ class SimG1Node(Node):
     def on_lowcmd(self, msg: LowCmd) -> None:
         expected = lowcmd_expected_crc(msg)
         if msg.crc != expected:
-            self._reject(f"LowCmd CRC 0x{msg.crc:08x} != 0x{expected:08x}")
+            self._reject("crc", f"LowCmd CRC 0x{msg.crc:08x} != 0x{expected:08x}")
             return
         if msg.mode_machine != self.mode_machine:
-            self._reject(f"LowCmd mode_machine {msg.mode_machine} != {self.mode_machine} "
-                         "(copy it from LowState)")
+            self._reject("mode_machine", f"LowCmd mode_machine {msg.mode_machine} != "
+                         f"{self.mode_machine} (copy it from LowState)")
             return
         self.sim.command(lowcmd_to_commands(msg))
 
-    def _reject(self, why: str) -> None:
+    def _reject(self, kind: str, why: str) -> None:
+        # Throttled per kind, so one flood of bad CRCs does not hide another fault.
         self.rejected += 1
-        self.get_logger().warning(f"dropped command #{self.rejected}: {why}",
-                                  throttle_duration_sec=1.0)
+        now = time.monotonic()
+        if now - self._last_warning.get(kind, -1e9) >= 1.0:
+            self._last_warning[kind] = now
+            self.get_logger().warning(f"dropped command #{self.rejected}: {why}")
 
     def on_tick(self) -> None:
         self.sim.step()

@@ -133,6 +133,11 @@ def main(argv: list[str]) -> int:
     except S3Error as exc:
         print(f"./s3 {argv[0]}: {exc}", file=sys.stderr)
         return 1
+    except ModuleNotFoundError as exc:
+        print(f"./s3 {argv[0]}: the package {exc.name!r} is missing from the environment; "
+              "run './s3 setup' (it installs requirements.txt and builds the workspace)",
+              file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -1,0 +1,42 @@
+"""./s3 itself: help, unknown commands, and the up-to-date fast path."""
+
+import subprocess
+import time
+
+from conftest import ROOT
+
+
+def run_s3(*args):
+    return subprocess.run([str(ROOT / "s3"), *args], capture_output=True, text=True, timeout=120)
+
+
+def test_help_lists_the_commands():
+    done = run_s3("--help")
+    assert done.returncode == 0
+    for name in ("demo", "test", "launch", "setup"):
+        assert f"  {name} " in done.stdout
+
+
+def test_unknown_command_fails_with_the_list():
+    done = run_s3("nonsense")
+    assert done.returncode != 0
+    assert "unknown command 'nonsense'" in done.stderr
+    assert "demo" in done.stderr and "test" in done.stderr
+
+
+def test_up_to_date_setup_takes_seconds():
+    run_s3("setup")
+    t0 = time.monotonic()
+    done = run_s3("setup")
+    assert done.returncode == 0, done.stderr
+    assert "installing" not in done.stderr and "building" not in done.stderr
+    assert time.monotonic() - t0 < 5.0
+
+
+def test_missing_package_names_the_fix():
+    import sys
+    code = ("import sys; sys.modules['mujoco'] = None; from s3.cli import main; "
+            "sys.exit(main(['demo']))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 1
+    assert "the package 'mujoco' is missing" in done.stderr and "./s3 setup" in done.stderr
