@@ -1,0 +1,24 @@
+"""Generator backends: each turns (prompt, seed) into a HumanML3D-contract MotionClip.
+
+``make_backend(name, **options)`` builds one by name; ``BACKENDS`` lists the names.
+"""
+
+from __future__ import annotations
+
+from s3_generator.backends.base import GeneratorBackend, GenerationError
+
+BACKENDS = ("procedural", "file")
+
+
+def make_backend(name: str, **options) -> GeneratorBackend:
+    """The backend called ``name``; raises GenerationError naming the known ones."""
+    if name == "procedural":
+        from s3_generator.backends.procedural import ProceduralBackend
+        return ProceduralBackend(**options)
+    if name == "file":
+        from s3_generator.backends.file import FileBackend
+        return FileBackend(**options)
+    raise GenerationError(f"unknown generator backend {name!r}; known: {', '.join(BACKENDS)}")
+
+
+__all__ = ["BACKENDS", "GeneratorBackend", "GenerationError", "make_backend"]
