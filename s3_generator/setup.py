@@ -5,7 +5,7 @@ PACKAGE = "s3_generator"
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=[PACKAGE],
+    packages=[PACKAGE, f"{PACKAGE}.backends", f"{PACKAGE}.backends.procedural"],
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
@@ -14,5 +14,5 @@ setup(
     zip_safe=True,
     description="Generator node: turns prompt requests into N candidate human motions (issue 3).",
     license="Apache-2.0",
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": ["generator = s3_generator.generator_node:main"]},
 )

@@ -3,7 +3,7 @@
 std_msgs/Header header
 string request_id          # unique id; empty: the receiver assigns one and reports it in status
 string text                # the prompt, 1..500 characters
-uint32 num_candidates      # N candidates to sample; 0: the generator's default
+int32 num_candidates       # N candidates to sample, 1..max; 0 (unset): the generator's default
 int64 seed                 # base seed; candidate i uses seed + i
 bool execute               # false: sample, simulate and select only (dry run)
-Option[] options           # backend-specific options (generator, retargeters, ...)
+Option[] options           # e.g. key "generator" (backend for this request), "retargeters"

@@ -1,0 +1,143 @@
+"""generator: prompt requests in, N candidate human motions out, each as soon as it is ready.
+
+Subscribes ``/s3/prompt`` (s3_msgs/PromptRequest); publishes ``/s3/candidates``
+(s3_msgs/MotionCandidate) and ``/s3/status`` (s3_msgs/RequestStatus). Requests are queued and
+served one at a time by a worker thread, so the subscription keeps accepting while one is
+generated. A bad request ends in a FAILED status naming the problem; the node serves on.
+
+Parameters: ``backend`` (default procedural), ``num_candidates`` (default 8),
+``max_num_candidates`` (32), ``max_prompt_chars`` (500), ``file_root`` (folder the file
+backend resolves relative names against).
+"""
+
+from __future__ import annotations
+
+import queue
+import sys
+import threading
+import time
+import uuid
+
+import numpy as np
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from s3_msgs.msg import MotionCandidate, PromptRequest, RequestStatus
+
+from s3.humanml3d import MotionClip
+from s3.launcher import READY_MARKER
+
+from s3_generator.backends import make_backend
+from s3_generator.backends.base import GenerationError, GeneratorBackend
+from s3_generator.requests import GeneratorLimits, check_request
+
+RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
+                      history=HistoryPolicy.KEEP_LAST)
+
+
+class GeneratorNode(Node):
+    def __init__(self) -> None:
+        super().__init__("generator")
+        self.limits = GeneratorLimits(
+            default_num_candidates=int(self.declare_parameter("num_candidates", 8).value),
+            max_num_candidates=int(self.declare_parameter("max_num_candidates", 32).value),
+            max_prompt_chars=int(self.declare_parameter("max_prompt_chars", 500).value),
+            default_backend=str(self.declare_parameter("backend", "procedural").value))
+        self.file_root = str(self.declare_parameter("file_root", "").value) or None
+        self.backends: dict[str, GeneratorBackend] = {}
+        self.candidate_pub = self.create_publisher(MotionCandidate, "/s3/candidates", RELIABLE)
+        self.status_pub = self.create_publisher(RequestStatus, "/s3/status", RELIABLE)
+        self.create_subscription(PromptRequest, "/s3/prompt", self.on_prompt, RELIABLE)
+        self.jobs: queue.Queue[PromptRequest | None] = queue.Queue()
+        self.worker = threading.Thread(target=self.serve, daemon=True)
+        self.worker.start()
+        self.get_logger().info(f"generator ready, backend {self.limits.default_backend}")
+
+    def on_prompt(self, msg: PromptRequest) -> None:
+        if not msg.request_id:
+            msg.request_id = uuid.uuid4().hex[:12]
+        self.status(msg.request_id, RequestStatus.ACCEPTED, f"queued: {msg.text[:80]!r}")
+        self.jobs.put(msg)
+
+    def serve(self) -> None:
+        while rclpy.ok():
+            msg = self.jobs.get()
+            if msg is None:
+                return
+            try:
+                self.generate(msg)
+            except GenerationError as exc:
+                self.status(msg.request_id, RequestStatus.FAILED, str(exc))
+            except Exception as exc:  # a backend bug must not kill the node
+                self.get_logger().error(f"request {msg.request_id}: {exc!r}")
+                self.status(msg.request_id, RequestStatus.FAILED, f"generator error: {exc!r}")
+
+    def backend(self, name: str) -> GeneratorBackend:
+        if name not in self.backends:
+            options = {"root": self.file_root} if name == "file" else {}
+            self.backends[name] = make_backend(name, **options)
+        return self.backends[name]
+
+    def generate(self, msg: PromptRequest) -> None:
+        options = {o.key: o.value for o in msg.options}
+        req = check_request(msg.text, msg.num_candidates, msg.seed, options, self.limits)
+        backend = self.backend(req.backend)
+        self.status(msg.request_id, RequestStatus.GENERATING,
+                    f"{req.num_candidates} candidates with {req.backend}", progress=0.0)
+        for i in range(req.num_candidates):
+            t0 = time.process_time()
+            clip = backend.generate(req.text, req.seed + i)
+            out = to_message(clip, msg.request_id, req.text, i, req.num_candidates)
+            out.compute_time = float(time.process_time() - t0)
+            self.candidate_pub.publish(out)
+            self.status(msg.request_id, RequestStatus.GENERATING,
+                        f"candidate {i}: {clip.note[:200]}", candidate=i,
+                        progress=(i + 1) / req.num_candidates)
+
+    def status(self, request_id: str, state: int, message: str, candidate: int = -1,
+               progress: float = 0.0) -> None:
+        msg = RequestStatus(request_id=request_id, state=state, node=self.get_name(),
+                            candidate_index=candidate, message=message, progress=float(progress))
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.status_pub.publish(msg)
+
+    def stop(self) -> None:
+        self.jobs.put(None)
+
+
+def to_message(clip: MotionClip, request_id: str, prompt: str, index: int, total: int
+               ) -> MotionCandidate:
+    """A MotionCandidate carrying ``clip`` (joints flattened row-major, (T, 22, 3))."""
+    msg = MotionCandidate(request_id=request_id, prompt=prompt, candidate_index=index,
+                          num_candidates=total, generator=clip.generator, seed=clip.seed,
+                          note=clip.note[:1000], fps=float(clip.fps),
+                          num_frames=clip.num_frames, num_joints=int(clip.joints.shape[1]))
+    msg.joint_positions = np.ascontiguousarray(clip.joints, dtype=np.float32).ravel()
+    return msg
+
+
+def from_message(msg: MotionCandidate) -> MotionClip:
+    """The clip a MotionCandidate carries."""
+    joints = np.asarray(msg.joint_positions, dtype=np.float64).reshape(
+        msg.num_frames, msg.num_joints, 3)
+    return MotionClip(joints=joints, fps=msg.fps, generator=msg.generator, seed=msg.seed,
+                      note=msg.note)
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    node = GeneratorNode()
+    print(f"{READY_MARKER} generator", flush=True)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        node.stop()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

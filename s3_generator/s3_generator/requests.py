@@ -1,0 +1,56 @@
+"""Checking prompt requests before any work starts (pure: no ROS types)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from s3_generator.backends import BACKENDS
+from s3_generator.backends.base import GenerationError
+
+
+@dataclass(frozen=True)
+class GeneratorLimits:
+    """What the generator accepts (ROS parameters of the node)."""
+
+    default_num_candidates: int = 8
+    max_num_candidates: int = 32
+    max_prompt_chars: int = 500
+    default_backend: str = "procedural"
+
+
+@dataclass(frozen=True)
+class CheckedRequest:
+    """A request that passed the checks: N resolved, backend chosen."""
+
+    text: str
+    num_candidates: int
+    seed: int
+    backend: str
+
+
+def check_request(text: str, num_candidates: int, seed: int, options: dict[str, str],
+                  limits: GeneratorLimits) -> CheckedRequest:
+    """The request as the generator will serve it; raises GenerationError naming the problem.
+
+    ``num_candidates`` 0 is the message's unset value and means the default; negative or above
+    the maximum is refused.
+    """
+    if not text or not text.strip():
+        raise GenerationError("the prompt is empty (or only whitespace)")
+    if len(text) > limits.max_prompt_chars:
+        raise GenerationError(f"the prompt has {len(text)} characters; at most "
+                              f"{limits.max_prompt_chars} are accepted")
+    n = limits.default_num_candidates if num_candidates == 0 else num_candidates
+    if n < 1:
+        raise GenerationError(f"num_candidates is {num_candidates}; it must be at least 1 "
+                              "(0 means the default)")
+    if n > limits.max_num_candidates:
+        raise GenerationError(f"num_candidates is {n}; the maximum is {limits.max_num_candidates} "
+                              "(parameter max_num_candidates)")
+    backend = options.get("generator", "") or limits.default_backend
+    if backend not in BACKENDS:
+        raise GenerationError(f"unknown generator backend {backend!r}; known: {', '.join(BACKENDS)}")
+    unknown = set(options) - {"generator", "retargeters"}
+    if unknown:
+        raise GenerationError(f"unknown request options {sorted(unknown)}; known: generator, retargeters")
+    return CheckedRequest(text=text.strip(), num_candidates=n, seed=int(seed), backend=backend)

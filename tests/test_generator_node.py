@@ -1,0 +1,102 @@
+"""The generator node: candidates stream per request; bad requests fail with a reason and the
+node keeps serving."""
+
+import io
+import time
+
+import numpy as np
+import pytest
+
+from s3.launcher import Launcher, NodeSpec
+
+rclpy = pytest.importorskip("rclpy")
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from s3_msgs.msg import MotionCandidate, Option, PromptRequest, RequestStatus  # noqa: E402
+
+QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+
+
+@pytest.fixture(scope="module")
+def graph():
+    out = io.StringIO()
+    launcher = Launcher([NodeSpec(name="generator", command=["generator"], package="s3_generator",
+                                  parameters={"max_num_candidates": 32}, ready_timeout=60)], out=out)
+    assert launcher.start() is None, out.getvalue()
+    rclpy.init()
+    node = rclpy.create_node("generator_client")
+    statuses, candidates = [], []
+    node.create_subscription(RequestStatus, "/s3/status", statuses.append, QOS)
+    node.create_subscription(MotionCandidate, "/s3/candidates", candidates.append, QOS)
+    pub = node.create_publisher(PromptRequest, "/s3/prompt", QOS)
+    deadline = time.monotonic() + 20
+    while pub.get_subscription_count() == 0 or node.count_publishers("/s3/status") == 0:
+        rclpy.spin_once(node, timeout_sec=0.05)
+        assert time.monotonic() < deadline, "generator not discovered"
+    yield node, pub, statuses, candidates
+    node.destroy_node()
+    rclpy.shutdown()
+    launcher.stop()
+
+
+def send(graph, request_id, text, n=0, seed=0, options=()):
+    node, pub, statuses, candidates = graph
+    msg = PromptRequest(request_id=request_id, text=text, num_candidates=n, seed=seed)
+    msg.options = [Option(key=k, value=v) for k, v in options]
+    pub.publish(msg)
+
+
+def wait_for(graph, predicate, timeout=30.0):
+    node = graph[0]
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        rclpy.spin_once(node, timeout_sec=0.05)
+        assert time.monotonic() < deadline, "timed out"
+
+
+def test_candidates_stream_for_a_request(graph):
+    _, _, statuses, candidates = graph
+    send(graph, "ok1", "a person walks forward and waves", n=3, seed=10)
+    wait_for(graph, lambda: len([c for c in candidates if c.request_id == "ok1"]) == 3)
+    mine = [c for c in candidates if c.request_id == "ok1"]
+    assert [c.candidate_index for c in mine] == [0, 1, 2]
+    assert [c.seed for c in mine] == [10, 11, 12]
+    for c in mine:
+        j = np.asarray(c.joint_positions).reshape(c.num_frames, c.num_joints, 3)
+        assert c.num_joints == 22 and c.fps == 20.0 and c.generator == "procedural"
+        assert 40 <= c.num_frames <= 200 and np.isfinite(j).all()
+    assert not np.array_equal(mine[0].joint_positions, mine[1].joint_positions)
+    states = [s.state for s in statuses if s.request_id == "ok1"]
+    assert states[0] == RequestStatus.ACCEPTED and RequestStatus.FAILED not in states
+
+
+def test_default_n_is_used_when_unset(graph):
+    _, _, _, candidates = graph
+    send(graph, "ok2", "a person claps")
+    wait_for(graph, lambda: len([c for c in candidates if c.request_id == "ok2"]) == 8)
+
+
+@pytest.mark.parametrize("rid, text, n, options, reason", [
+    ("bad_empty", "   ", 2, (), "empty"),
+    ("bad_long", "wave " * 101, 2, (), "at most 500"),
+    ("bad_n_low", "a person waves", -1, (), "at least 1"),
+    ("bad_n_high", "a person waves", 33, (), "maximum is 32"),
+    ("bad_backend", "a person waves", 2, (("generator", "nope"),), "unknown generator backend 'nope'"),
+    ("bad_file", "/no/such/file.npy", 1, (("generator", "file"),), "no/such/file.npy"),
+])
+def test_bad_requests_fail_with_a_reason_and_the_node_keeps_serving(graph, rid, text, n, options, reason):
+    _, _, statuses, candidates = graph
+    send(graph, rid, text, n=n, options=options)
+    send(graph, rid + "_after", "a person squats", n=1)
+    wait_for(graph, lambda: any(s.request_id == rid and s.state == RequestStatus.FAILED for s in statuses))
+    failed = [s for s in statuses if s.request_id == rid and s.state == RequestStatus.FAILED]
+    assert len(failed) == 1 and reason in failed[0].message, failed[0].message
+    assert not [c for c in candidates if c.request_id == rid]
+    wait_for(graph, lambda: any(c.request_id == rid + "_after" for c in candidates))
+
+
+def test_request_without_id_gets_one(graph):
+    _, _, statuses, _ = graph
+    before = len(statuses)
+    send(graph, "", "a person jumps", n=1)
+    wait_for(graph, lambda: any(s.state == RequestStatus.ACCEPTED and s.request_id
+                                for s in statuses[before:]))
