@@ -158,7 +158,7 @@ def _body_segment(action: Action, state: mo.State, rng: np.random.Generator, tem
     if p in ("squat", "crouch", "sit", "kneel", "lunge", "bend", "pick_up"):
         depth = {"squat": (0.2, 0.45), "crouch": (0.25, 0.35), "sit": (0.35, 0.45),
                  "kneel": (0.28, 0.36), "lunge": (0.15, 0.3), "bend": (0.03, 0.08),
-                 "pick_up": (0.1, 0.2)}[p]
+                 "pick_up": (0.25, 0.35)}[p]
         hold = {"squat": (0.2, 1.0), "crouch": (1.0, 2.0), "sit": (1.0, 2.5), "kneel": (1.5, 2.5),
                 "lunge": (0.4, 1.0), "bend": (0.4, 1.0), "pick_up": (0.3, 0.8)}[p]
         d, h = rng.uniform(*depth), rng.uniform(*hold)

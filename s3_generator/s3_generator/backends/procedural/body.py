@@ -199,7 +199,7 @@ def forward_kinematics(pose: Pose) -> np.ndarray:
     return j
 
 
-def max_root_height(pose: Pose, planted: np.ndarray, margin: float = 0.95) -> np.ndarray:
+def max_root_height(pose: Pose, planted: np.ndarray, margin: float = 0.99) -> np.ndarray:
     """(T,) m, highest pelvis z at which every planted ankle (``planted`` (T, 2) bool) is reachable.
 
     Keeps planted feet exactly on their targets: a pelvis planned too high would pull them.

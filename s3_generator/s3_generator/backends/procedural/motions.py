@@ -115,9 +115,10 @@ def _finish(pose: Pose, planted: np.ndarray, end: State, lower: np.ndarray | Non
     """Pelvis height: the desired one, lowered where a foot could not reach its target
     (planted feet must stay put, swing feet must not snap the knee straight), smoothed."""
     desired = pose.root[:, 2] - (lower if lower is not None else 0.0)
-    hard = max_root_height(pose, planted)
-    # A swing foot may lower the pelvis by up to 6 cm to keep its knee off full extension.
-    soft = np.maximum(max_root_height(pose, np.ones_like(planted)), desired - 0.06)
+    hard = max_root_height(pose, planted, margin=0.99)
+    # A swing foot may lower the pelvis by up to 6 cm to keep its knee off full extension
+    # (near full extension the knee whips forward at toe-off).
+    soft = np.maximum(max_root_height(pose, ~planted, margin=0.95), desired - 0.06)
     # Lower the pelvis only by what reach needs, with that reduction smoothed (never less).
     reduction = desired - np.minimum(desired, np.minimum(hard, soft))
     pose.root[:, 2] = desired - smooth_above(reduction)
@@ -508,7 +509,8 @@ def gesture(kind: str, rng: np.random.Generator, *, side: int | None, count: int
         g = _gesture(n, (side == 0, side == 1))
         t = np.arange(n) / FPS
         for s in _sides(side):
-            g.shoulder[:, s] = [20 * DEG, (110 + 30 * a) * DEG * min(a, 1.2), 0.0]
+            # Upper arm out to the side, rotated outward so the bent forearm points up.
+            g.shoulder[:, s] = [20 * DEG, (100 + 20 * a) * DEG, 80 * DEG]
             g.elbow[:, s] = 70 * DEG + 25 * DEG * a * np.sin(2 * np.pi * 1.6 * tempo * t)
         return g
     if kind in ("raise", "reach_up", "stretch"):
