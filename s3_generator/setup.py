@@ -9,10 +9,14 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/launch", ["launch/generate.yaml"]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
     description="Generator node: turns prompt requests into N candidate human motions (issue 3).",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["generator = s3_generator.generator_node:main"]},
+    entry_points={"console_scripts": [
+        "generator = s3_generator.generator_node:main",
+        "prompt = s3_generator.prompt_client:main",
+    ]},
 )

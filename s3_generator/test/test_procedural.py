@@ -58,6 +58,9 @@ def test_motion_quality(backend, prompt):
         assert max_stance_slide(j) < 0.02, "foot sliding"
         assert max_joint_speed(j) < 12.0, "faster than a human"
         assert max_frame_jump(j, clip.ballistic) < 0.05, "frame-to-frame jump"
+        # It starts and ends at rest (arms down), so clips chain and blend into a stance.
+        for frame in (j[0], j[-1]):
+            assert frame[[hm.L_WRIST, hm.R_WRIST], 2].max() < frame[[hm.L_SHOULDER, hm.R_SHOULDER], 2].min() - 0.3
 
 
 @pytest.mark.parametrize("prompt, expect", [

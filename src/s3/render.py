@@ -46,3 +46,37 @@ def render_stance(g1: G1Model, path: str | Path) -> Path:
     """Picture of the G1 standing at its default stance."""
     data = g1.make_data()
     return save_png(render_frame(g1, data), path)
+
+
+def render_skeleton_sheet(clips: list[np.ndarray], path: str | Path, columns: int = 6,
+                          titles: list[str] | None = None) -> Path:
+    """Contact sheet of human motions: one row per clip ((T, 22, 3) m, Z-up), ``columns``
+    evenly spaced frames, side view (x forward, z up) as stick figures."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from s3.humanml3d import KINEMATIC_CHAIN
+    rows = len(clips)
+    fig, axes = plt.subplots(rows, columns, figsize=(2.0 * columns, 2.6 * rows), squeeze=False)
+    for r, joints in enumerate(clips):
+        frames = np.linspace(0, joints.shape[0] - 1, columns).astype(int)
+        for c, t in enumerate(frames):
+            ax = axes[r, c]
+            p = joints[t]
+            for chain in KINEMATIC_CHAIN:
+                ax.plot(p[list(chain), 0] - p[0, 0], p[list(chain), 2], "-o", ms=1.5, lw=1.2)
+            ax.axhline(0.0, color="k", lw=0.5)
+            ax.set_xlim(-0.9, 0.9)
+            ax.set_ylim(-0.05, 1.95)
+            ax.set_aspect("equal")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            label = titles[r] if titles else f"clip {r}"
+            ax.set_title(f"{label}  t={t / 20:.1f} s", fontsize=7)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=70)
+    plt.close(fig)
+    return path

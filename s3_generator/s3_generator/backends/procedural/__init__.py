@@ -225,14 +225,20 @@ def _realize(plan, rng: np.random.Generator, tempo_scale: float) -> tuple[Pose, 
         else:
             length = max(g.weight.shape[0] for g, _ in made) / hm.FPS
             seg, desc = mo.idle(state, length, rng), ""
+        longest = max((g.weight.shape[0] for g, _ in made), default=0)
+        if longest > seg.pose.root.shape[0]:  # the legs wait for the arms to finish
+            rest = mo.idle(seg.end, (longest - seg.pose.root.shape[0] + 1) / hm.FPS, rng)
+            seg = mo.Segment(mo.concat([seg.pose, rest.pose]), np.concatenate(
+                [seg.planted, rest.planted]), rest.end)
         n = seg.pose.root.shape[0]
         for g, gdesc in made:
+            length = g.weight.shape[0]
             start = 0
-            while start < n:  # repeat a gesture that is shorter than the legs' segment
+            # Repeat a gesture that is shorter than the legs' segment, whole repetitions only,
+            # so the arms are back at rest when the segment ends.
+            while start + length <= n:
                 mo.apply_gesture(seg.pose, g, start)
-                start += g.weight.shape[0]
-                if not body:
-                    break
+                start += length
             desc = f"{desc} + {gdesc}" if desc else gdesc
         descriptions.append(desc)
         poses.append(seg.pose)

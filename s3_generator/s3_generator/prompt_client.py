@@ -1,0 +1,106 @@
+"""prompt: send one prompt to /s3/prompt and print (and optionally save) what comes back.
+
+An operator's and a script's client, usable where ``ros2 topic pub`` is not installed:
+
+    prompt --ros-args -p text:="a person waves" -p num_candidates:=8 -p out_dir:=out/run1
+
+It waits for the request's candidates (or its FAILED status), prints one line per candidate,
+writes each as ``candidate_<i>.npy`` ((T, 22, 3) m, Z-up, 20 fps) into ``out_dir`` when given,
+and exits 0 when all candidates arrived, 1 on failure or ``timeout`` seconds.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from rclpy.node import Node
+from s3_msgs.msg import MotionCandidate, Option, PromptRequest, RequestStatus
+
+from s3.launcher import READY_MARKER
+
+from s3_generator.generator_node import RELIABLE, from_message
+
+
+class PromptClient(Node):
+    def __init__(self) -> None:
+        super().__init__("prompt")
+        self.text = str(self.declare_parameter("text", "a person walks forward and waves").value)
+        self.n = int(self.declare_parameter("num_candidates", 8).value)
+        self.seed = int(self.declare_parameter("seed", 0).value)
+        self.generator = str(self.declare_parameter("generator", "").value)
+        out = str(self.declare_parameter("out_dir", "").value)
+        self.out_dir = Path(out) if out else None
+        self.timeout = float(self.declare_parameter("timeout", 60.0).value)
+        self.request_id = uuid.uuid4().hex[:12]
+        self.candidates: dict[int, MotionCandidate] = {}
+        self.failed: str | None = None
+        self.pub = self.create_publisher(PromptRequest, "/s3/prompt", RELIABLE)
+        self.create_subscription(MotionCandidate, "/s3/candidates", self.on_candidate, RELIABLE)
+        self.create_subscription(RequestStatus, "/s3/status", self.on_status, RELIABLE)
+
+    def send(self) -> None:
+        msg = PromptRequest(request_id=self.request_id, text=self.text, num_candidates=self.n,
+                            seed=self.seed)
+        if self.generator:
+            msg.options = [Option(key="generator", value=self.generator)]
+        self.pub.publish(msg)
+
+    def on_candidate(self, msg: MotionCandidate) -> None:
+        if msg.request_id != self.request_id:
+            return
+        self.candidates[msg.candidate_index] = msg
+        clip = from_message(msg)
+        print(f"candidate {msg.candidate_index}: seed {msg.seed}, {clip.num_frames} frames "
+              f"({clip.duration:.1f} s), {msg.compute_time * 1000:.0f} ms; {msg.note[:160]}",
+              flush=True)
+        if self.out_dir is not None:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            np.save(self.out_dir / f"candidate_{msg.candidate_index}.npy", clip.joints)
+
+    def on_status(self, msg: RequestStatus) -> None:
+        if msg.request_id == self.request_id and msg.state == RequestStatus.FAILED:
+            self.failed = msg.message
+
+    def done(self) -> bool:
+        return self.failed is not None or len(self.candidates) >= self.n
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    node = PromptClient()
+    print(f"{READY_MARKER} prompt", flush=True)
+    deadline = time.monotonic() + node.timeout
+    try:
+        while node.pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        if node.pub.get_subscription_count() == 0:
+            print("no generator is subscribed to /s3/prompt", flush=True)
+            return 1
+        node.send()
+        print(f"sent request {node.request_id}: {node.text!r}, N = {node.n}", flush=True)
+        while not node.done() and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.05)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        return 1
+    finally:
+        result = node.failed
+        count = len(node.candidates)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    if result is not None:
+        print(f"request failed: {result}", flush=True)
+        return 1
+    if count < node.n:
+        print(f"timed out with {count} of {node.n} candidates", flush=True)
+        return 1
+    print(f"received all {count} candidates", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
