@@ -124,7 +124,7 @@ def _body_segment(action: Action, state: mo.State, rng: np.random.Generator, tem
                             turn=angle, tempo=tempo * (1.3 if p == "spin" else 1.0))
         return seg, f"{p} {np.degrees(angle):+.0f} deg in {steps} steps"
     if p in ("jump", "hop", "jumping_jacks"):
-        count = _count(action, rng, *({"jump": (1, 2), "hop": (2, 4), "jumping_jacks": (3, 5)}[p]))
+        count = _count(action, rng, *({"jump": (1, 2), "hop": (2, 4), "jumping_jacks": (2, 4)}[p]))
         height = rng.uniform(0.1, 0.3) if p == "jump" else rng.uniform(0.06, 0.12)
         distance, direction = 0.0, 0.0
         if p != "jumping_jacks" and action.direction != "in_place" and re.search(
@@ -136,7 +136,8 @@ def _body_segment(action: Action, state: mo.State, rng: np.random.Generator, tem
             distance = rng.uniform(0.2, 0.4) if p == "jump" else 0.12
             direction = _DIRECTIONS[action.direction]
         one_foot = _side(action, rng) if p == "hop" else None
-        seg = mo.jump(state, rng, count=count, height=height, distance=distance,
+        jumps = 2 * count if p == "jumping_jacks" else count  # a jack is out and back in
+        seg = mo.jump(state, rng, count=jumps, height=height, distance=distance,
                       direction=direction, spread=0.22 if p == "jumping_jacks" else 0.0,
                       arms_up=p == "jumping_jacks", tempo=tempo, one_foot=one_foot)
         return seg, f"{p} x{count}, {height:.2f} m high, {distance:.2f} m"
@@ -175,8 +176,12 @@ def _body_segment(action: Action, state: mo.State, rng: np.random.Generator, tem
         t = np.arange(n) / hm.FPS
         seg.pose.spine_roll += np.radians(10) * np.sin(2 * np.pi * 0.9 * t) * mo.envelope(n, 10)
         kind = str(rng.choice(["arm_circles", "flap", "raise", "wave"]))
-        g = mo.gesture(kind, rng, side=None, count=4, tempo=tempo, amplitude=rng.uniform(0.8, 1.2))
-        mo.apply_gesture(seg.pose, g, 0)
+        amplitude = rng.uniform(0.8, 1.2)
+        for count in (4, 3, 2, 1):  # as many repetitions as fit in the steps
+            g = mo.gesture(kind, rng, side=None, count=count, tempo=tempo, amplitude=amplitude)
+            if g.weight.shape[0] <= n:
+                mo.apply_gesture(seg.pose, g, 0)
+                break
         return seg, f"dance with {kind}"
     if p == "stop":
         return mo.idle(state, rng.uniform(0.8, 1.3), rng), "stop"
