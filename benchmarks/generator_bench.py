@@ -1,6 +1,6 @@
 """Benchmark of the procedural generator: latency for N = 8 and vocabulary coverage.
 
-Run: ./s3 bench generator   (or: .venv/bin/python benchmarks/generator_bench.py inside ./s3's env)
+Run: ./s3 bench generator
 Prints the median and p90 milliseconds to generate N = 8 candidates for a 10-word prompt, and
 how many of the captions in captions.txt map to a primitive other than idle standing, by how
 (keyword or text similarity).
@@ -15,7 +15,7 @@ from pathlib import Path
 from s3_generator.backends import make_backend
 from s3_generator.backends.procedural.text_plan import plan_text
 
-PROMPT = "a person walks forward slowly and then waves his right hand"  # 10 words
+PROMPT = "a person walks forward slowly then waves his right hand"  # 10 words
 
 
 def main() -> None:

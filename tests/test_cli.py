@@ -13,7 +13,7 @@ def run_s3(*args):
 def test_help_lists_the_commands():
     done = run_s3("--help")
     assert done.returncode == 0
-    for name in ("demo", "test", "launch", "setup"):
+    for name in ("demo", "test", "launch", "bench", "setup"):
         assert f"  {name} " in done.stdout
 
 

@@ -39,6 +39,7 @@ COMMANDS: dict[str, str] = {
     "demo": "run the main job on the embedded defaults (what exists of the pipeline, end to end)",
     "test": "run all tests (extra arguments go to pytest)",
     "launch": "start the nodes of a launch file: ./s3 launch FILE.yaml",
+    "bench": "run a benchmark script and print its figures: ./s3 bench NAME (benchmarks/NAME_bench.py)",
     "setup": "only create or update the environment and the build",
 }
 

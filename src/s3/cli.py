@@ -33,6 +33,16 @@ def cmd_test(args: list[str]) -> int:
     return subprocess.call(cmd, cwd=root)
 
 
+def cmd_bench(args: list[str]) -> int:
+    root = repo_root()
+    names = sorted(p.stem.removesuffix("_bench") for p in (root / "benchmarks").glob("*_bench.py"))
+    if len(args) != 1 or args[0] not in names:
+        print(f"usage: ./s3 bench NAME, NAME one of: {', '.join(names)}", file=sys.stderr)
+        return 2
+    return subprocess.call([sys.executable, str(root / "benchmarks" / f"{args[0]}_bench.py")],
+                           cwd=root)
+
+
 def cmd_launch(args: list[str]) -> int:
     from s3.launcher import Launcher, load_launch_file
     if len(args) != 1:
@@ -139,7 +149,7 @@ def cmd_demo(args: list[str]) -> int:
 
 
 def main(argv: list[str]) -> int:
-    handlers = {"test": cmd_test, "demo": cmd_demo, "launch": cmd_launch}
+    handlers = {"test": cmd_test, "demo": cmd_demo, "launch": cmd_launch, "bench": cmd_bench}
     if not argv or argv[0] not in COMMANDS or argv[0] not in handlers:
         print(usage(), file=sys.stderr)
         return 2
