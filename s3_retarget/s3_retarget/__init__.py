@@ -1,1 +1,1 @@
-"""Retargeter node: candidates to 50 Hz G1 references (issue 4)."""
+"""Retargeter node and retargeters: human candidates to 50 Hz G1 references."""
