@@ -14,5 +14,5 @@ setup(
     zip_safe=True,
     description="Retargeter node: candidates to 50 Hz G1 references (issue 4).",
     license="Apache-2.0",
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": ["retargeter = s3_retarget.retarget_node:main"]},
 )

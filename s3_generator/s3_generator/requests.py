@@ -50,7 +50,7 @@ def check_request(text: str, num_candidates: int, seed: int, options: dict[str, 
     backend = options.get("generator", "") or limits.default_backend
     if backend not in BACKENDS:
         raise GenerationError(f"unknown generator backend {backend!r}; known: {', '.join(BACKENDS)}")
-    unknown = set(options) - {"generator", "retargeters"}
+    unknown = set(options) - {"generator"}
     if unknown:
-        raise GenerationError(f"unknown request options {sorted(unknown)}; known: generator, retargeters")
+        raise GenerationError(f"unknown request options {sorted(unknown)}; known: generator")
     return CheckedRequest(text=text.strip(), num_candidates=n, seed=int(seed), backend=backend)

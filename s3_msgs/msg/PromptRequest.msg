@@ -6,4 +6,4 @@ string text                # the prompt, 1..500 characters
 int32 num_candidates       # N candidates to sample, 1..max; 0 (unset): the generator's default
 int64 seed                 # base seed; candidate i uses seed + i
 bool execute               # false: sample, simulate and select only (dry run)
-Option[] options           # e.g. key "generator" (backend for this request), "retargeters"
+Option[] options           # e.g. key "generator": the backend for this request

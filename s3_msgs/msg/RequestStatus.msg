@@ -9,6 +9,9 @@ uint8 EXECUTING = 5
 uint8 DONE = 10
 uint8 FAILED = 11
 uint8 CANCELLED = 12
+# Not terminal: one candidate (candidate_index) was dropped with the reason in message; the
+# other candidates of the request go on.
+uint8 CANDIDATE_FAILED = 20
 
 std_msgs/Header header
 string request_id

@@ -55,7 +55,8 @@ class DirectionMatchingConfig:
     """Weights and settings (costs are mink task costs; larger pulls harder).
 
     Attributes:
-        limb_cost: position cost of each segment end.  torso_cost: orientation cost of the torso.
+        limb_cost: position cost of each segment end.
+        contact_cost: cost of holding a stance foot's ankle at its flat-on-the-floor height.  torso_cost: orientation cost of the torso.
         foot_cost: orientation cost of each foot.  posture_cost: pull toward the default stance.
         damping: Levenberg-Marquardt damping of each step (toward the previous frame).
         iterations: IK steps per source frame (targets refreshed each step).
@@ -64,6 +65,7 @@ class DirectionMatchingConfig:
     """
 
     limb_cost: float = 10.0
+    contact_cost: float = 2.0
     torso_cost: float = 2.0
     foot_cost: float = 1.0
     posture_cost: float = 0.05
@@ -137,13 +139,17 @@ class DirectionMatchingRetargeter(Retargeter):
                                          orientation_cost=c.torso_cost)
         self.foot_tasks = [mink.FrameTask(body, "body", position_cost=0.0, orientation_cost=c.foot_cost)
                            for body, _, _ in FEET]
+        # Feet the source stands on are pulled to the floor, the base height being free then.
+        self.contact_tasks = [mink.FrameTask(body, "body", position_cost=0.0, orientation_cost=0.0)
+                              for body, _, _ in FEET]
         self.posture = mink.PostureTask(model, cost=c.posture_cost)
         q_default = np.zeros(model.nq)
         q_default[3] = 1.0
         q_default[g1.qpos_adr] = g1_spec.DEFAULT_STANCE
         self.q_default = q_default
         self.posture.set_target(q_default)
-        self.tasks = [*self.limb_tasks, self.torso_task, *self.foot_tasks, self.posture]
+        self.tasks = [*self.limb_tasks, self.torso_task, *self.foot_tasks, *self.contact_tasks,
+                      self.posture]
         # Per IK step (dt = 1) a joint may move at most max_step rad: with `iterations` steps per
         # 20 fps frame this bounds a 50 Hz frame-to-frame change below 0.2 rad and stops the
         # arm-twist flips that directions alone leave free when an arm is straight.
@@ -151,6 +157,11 @@ class DirectionMatchingRetargeter(Retargeter):
         self.limits = [mink.ConfigurationLimit(model),
                        mink.VelocityLimit(model, {n: step for n in g1_spec.JOINT_NAMES})]
         self.freeze_base = [mink.DofFreezingTask(model, dof_indices=list(range(6)))]
+        self.freeze_base_but_height = [mink.DofFreezingTask(model, dof_indices=[0, 1, 3, 4, 5])]
+        data0 = g1.make_data()
+        self.foot_ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body) for body, _, _ in FEET]
+        self.ankle_floor_height = np.array([data0.xpos[mujoco.mj_name2id(
+            model, mujoco.mjtObj.mjOBJ_BODY, body)][2] for body, _, _ in FEET])
         self.anchor_ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, a) for a, _, _, _ in SEGMENTS]
         self.end_ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, e) for _, e, _, _ in SEGMENTS]
         data = g1.make_data()
@@ -177,10 +188,13 @@ class DirectionMatchingRetargeter(Retargeter):
         dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True)
         base = joints[:, hm.PELVIS] * scale
         base[:, 2] = joints[:, hm.PELVIS, 2] * scale
+        stance = stance_mask(joints, hm.FPS)
         out = np.zeros((joints.shape[0], self.g1.model.nq))
         q = self.q_default.copy()
+        height_offset = 0.0  # base height correction found by the contact tasks, carried on
         for t in range(joints.shape[0]):
             q[0:3] = base[t]
+            q[2] += height_offset
             q[3:7] = Rotation.from_matrix(pelvis_rot[t]).as_quat(scalar_first=True)
             cfg.update(q)
             identity_pos = np.zeros(3)
@@ -189,6 +203,9 @@ class DirectionMatchingRetargeter(Retargeter):
             for side, task in enumerate(self.foot_tasks):
                 task.set_target(mink.SE3.from_rotation_and_translation(
                     mink.SO3.from_matrix(feet_rot[t, side]), identity_pos))
+            for side, task in enumerate(self.contact_tasks):
+                task.set_position_cost(c.contact_cost if stance[t, side] else 0.0)
+            freeze = self.freeze_base_but_height if stance[t].any() else self.freeze_base
             # The first frame starts from the default stance: converge it without the step bound.
             first = t == 0
             for _ in range(c.first_frame_iterations if first else c.iterations):
@@ -196,21 +213,26 @@ class DirectionMatchingRetargeter(Retargeter):
                 for k, task in enumerate(self.limb_tasks):
                     target = xpos[self.anchor_ids[k]] + self.lengths[k] * dirs[t, k]
                     task.set_target(mink.SE3.from_translation(target))
+                # FrameTask costs act in the body's frame, so the contact target is the ankle's
+                # own position with only its height changed (an isotropic cost then acts on z).
+                for side, task in enumerate(self.contact_tasks):
+                    ankle = xpos[self.foot_ids[side]].copy()
+                    ankle[2] = self.ankle_floor_height[side]
+                    task.set_target(mink.SE3.from_translation(ankle))
                 v = mink.solve_ik(cfg, self.tasks, 1.0, "daqp", damping=c.damping,
                                   limits=self.limits[:1] if first else self.limits,
-                                  constraints=self.freeze_base)
+                                  constraints=freeze)
                 cfg.integrate_inplace(v, 1.0)
             q = cfg.q.copy()
+            height_offset = q[2] - base[t, 2]
             out[t] = q
         return out
 
 
 def finish_reference(g1: G1Model, q_src: np.ndarray, joints: np.ndarray, fps: float,
                      name: str) -> RobotReference:
-    """Ground the base on the stance feet, resample to 50 Hz, clip to the joint limits."""
-    q_src = q_src.copy()
-    stance = stance_mask(joints, fps)
-    q_src[:, 2] += ground_base_height(g1, q_src, stance)
+    """Resample source-rate configurations (T, nq) to 50 Hz, clip to the joint limits, then
+    ground the base on the stance feet (at 50 Hz, so interpolation cannot sink a foot)."""
     t_src = np.arange(q_src.shape[0]) / fps
     n_out = max(2, int(round((q_src.shape[0] - 1) / fps * ROBOT_FPS)) + 1)
     t_out = np.minimum(np.arange(n_out) / ROBOT_FPS, t_src[-1])
@@ -219,6 +241,10 @@ def finish_reference(g1: G1Model, q_src: np.ndarray, joints: np.ndarray, fps: fl
     base_pos = PchipInterpolator(t_src, q_src[:, 0:3], axis=0)(t_out)
     rots = Rotation.from_quat(q_src[:, 3:7], scalar_first=True)
     base_quat = Slerp(t_src, rots)(t_out).as_quat(scalar_first=True)
+    nearest = np.minimum(np.round(t_out * fps).astype(int), q_src.shape[0] - 1)
+    stance = stance_mask(joints, fps)[nearest]
+    q_out = np.concatenate([base_pos, base_quat, joint_pos], axis=1)
+    base_pos[:, 2] += ground_base_height(g1, q_out, stance)
     ref = RobotReference(joint_pos=joint_pos, joint_vel=joint_velocities(joint_pos, ROBOT_FPS),
                          base_pos=base_pos, base_quat=base_quat, fps=ROBOT_FPS, retargeter=name)
     ref.validate()

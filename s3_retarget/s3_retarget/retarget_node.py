@@ -1,0 +1,151 @@
+"""retargeter: candidates in, one 50 Hz G1 reference per candidate and retargeter out.
+
+Subscribes ``/s3/candidates`` (s3_msgs/MotionCandidate); publishes ``/s3/references``
+(s3_msgs/RobotReference) and ``/s3/status``. Candidates are queued and retargeted by a worker
+thread in arrival order, so candidate 0 is retargeted while the generator makes candidate 1.
+A bad candidate (NaN, wrong joint count, too short, not human-sized) gets a CANDIDATE_FAILED
+status with the reason; the other candidates go on.
+
+Parameters: ``retargeters`` (list of names, default ["direction"]; "direction" and
+"position" run both for every candidate, the union of the paper), ``mjcf`` (robot model,
+empty = default G1).
+"""
+
+from __future__ import annotations
+
+import queue
+import sys
+import threading
+import time
+
+import numpy as np
+import rclpy
+from rclpy.node import Node
+from s3_msgs.msg import MotionCandidate, RequestStatus
+from s3_msgs.msg import RobotReference as RobotReferenceMsg
+
+from s3 import g1_spec
+from s3.errors import S3Error
+from s3.g1_model import G1ModelConfig, load_g1
+from s3.launcher import READY_MARKER
+from s3.robot_reference import RobotReference
+
+from s3_generator.generator_node import RELIABLE, from_message
+from s3_retarget.base import RetargetError, Retargeter
+from s3_retarget.registry import RETARGETERS, make_retargeter
+
+
+class RetargetNode(Node):
+    def __init__(self) -> None:
+        super().__init__("retargeter")
+        self.default_names = list(self.declare_parameter("retargeters", ["direction"]).value)
+        mjcf = str(self.declare_parameter("mjcf", "").value)
+        unknown = [n for n in self.default_names if n not in RETARGETERS]
+        if unknown:
+            raise RetargetError(f"unknown retargeters {unknown}; known: {', '.join(RETARGETERS)}")
+        self.g1 = load_g1(G1ModelConfig(mjcf=mjcf or None))
+        self.retargeters: dict[str, Retargeter] = {}
+        self.ref_pub = self.create_publisher(RobotReferenceMsg, "/s3/references", RELIABLE)
+        self.status_pub = self.create_publisher(RequestStatus, "/s3/status", RELIABLE)
+        self.create_subscription(MotionCandidate, "/s3/candidates", self.jobs_put, RELIABLE)
+        self.jobs: queue.Queue[MotionCandidate | None] = queue.Queue()
+        threading.Thread(target=self.serve, daemon=True).start()
+        self.get_logger().info(f"retargeter ready: {', '.join(self.default_names)}")
+
+    def jobs_put(self, msg: MotionCandidate) -> None:
+        self.jobs.put(msg)
+
+    def retargeter(self, name: str) -> Retargeter:
+        if name not in self.retargeters:
+            self.retargeters[name] = make_retargeter(name, self.g1)
+        return self.retargeters[name]
+
+    def serve(self) -> None:
+        while rclpy.ok():
+            msg = self.jobs.get()
+            if msg is None:
+                return
+            for name in self.default_names:
+                try:
+                    self.retarget_one(msg, name)
+                except S3Error as exc:
+                    self.status(msg, RequestStatus.CANDIDATE_FAILED, f"{name}: {exc}")
+                except Exception as exc:  # a bug in one retargeter must not stop the node
+                    self.get_logger().error(f"{msg.request_id}/{msg.candidate_index}: {exc!r}")
+                    self.status(msg, RequestStatus.CANDIDATE_FAILED, f"{name}: error {exc!r}")
+
+    def retarget_one(self, msg: MotionCandidate, name: str) -> None:
+        try:
+            clip = from_message(msg)
+        except ValueError as exc:
+            raise RetargetError(f"malformed candidate: {exc}") from exc
+        t0 = time.process_time()
+        ref = self.retargeter(name).retarget(clip)
+        out = to_message(ref, msg)
+        out.compute_time = float(time.process_time() - t0)
+        self.ref_pub.publish(out)
+        self.status(msg, RequestStatus.RETARGETING,
+                    f"{name}: {ref.num_frames} frames in {out.compute_time:.2f} s CPU")
+
+    def status(self, cand: MotionCandidate, state: int, message: str) -> None:
+        msg = RequestStatus(request_id=cand.request_id, state=state, node=self.get_name(),
+                            candidate_index=int(cand.candidate_index), message=message[:500])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.status_pub.publish(msg)
+
+    def stop(self) -> None:
+        self.jobs.put(None)
+
+
+def to_message(ref: RobotReference, cand: MotionCandidate) -> RobotReferenceMsg:
+    """A RobotReference message for ``ref``, retargeted from candidate ``cand``."""
+    msg = RobotReferenceMsg(request_id=cand.request_id, candidate_index=cand.candidate_index,
+                            num_candidates=cand.num_candidates, retargeter=ref.retargeter,
+                            generator=cand.generator, seed=cand.seed, fps=float(ref.fps),
+                            num_frames=ref.num_frames, joint_names=list(ref.joint_names))
+    msg.joint_positions = np.ascontiguousarray(ref.joint_pos, dtype=np.float32).ravel()
+    msg.joint_velocities = np.ascontiguousarray(ref.joint_vel, dtype=np.float32).ravel()
+    msg.base_position = np.ascontiguousarray(ref.base_pos, dtype=np.float32).ravel()
+    msg.base_orientation = np.ascontiguousarray(ref.base_quat, dtype=np.float32).ravel()
+    return msg
+
+
+def from_reference_message(msg: RobotReferenceMsg) -> RobotReference:
+    """The RobotReference a message carries (joints reordered to MuJoCo order by name)."""
+    t = msg.num_frames
+    names = list(msg.joint_names)
+    if sorted(names) != sorted(g1_spec.JOINT_NAMES):
+        raise ValueError(f"joint_names must be the 29 G1 joints, got {len(names)} names")
+    order = [names.index(n) for n in g1_spec.JOINT_NAMES]
+    ref = RobotReference(
+        joint_pos=np.asarray(msg.joint_positions, dtype=np.float64).reshape(t, 29)[:, order],
+        joint_vel=np.asarray(msg.joint_velocities, dtype=np.float64).reshape(t, 29)[:, order],
+        base_pos=np.asarray(msg.base_position, dtype=np.float64).reshape(t, 3),
+        base_quat=np.asarray(msg.base_orientation, dtype=np.float64).reshape(t, 4),
+        fps=msg.fps, retargeter=msg.retargeter)
+    ref.validate()
+    return ref
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    try:
+        node = RetargetNode()
+    except S3Error as exc:
+        print(f"retargeter: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 1
+    print(f"{READY_MARKER} retargeter", flush=True)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        node.stop()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
