@@ -1,41 +1,29 @@
 """The generator node: candidates stream per request; bad requests fail with a reason and the
 node keeps serving."""
 
-import io
-import time
-
 import numpy as np
 import pytest
 
-from s3.launcher import Launcher, NodeSpec
+from s3.launcher import NodeSpec
 
 rclpy = pytest.importorskip("rclpy")
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from ros_graph import QOS, running  # noqa: E402
+from ros_graph import wait_for as spin_until  # noqa: E402
 from s3_msgs.msg import MotionCandidate, Option, PromptRequest, RequestStatus  # noqa: E402
-
-QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 
 
 @pytest.fixture(scope="module")
 def graph():
-    out = io.StringIO()
-    launcher = Launcher([NodeSpec(name="generator", command=["generator"], package="s3_generator",
-                                  parameters={"max_num_candidates": 32}, ready_timeout=60)], out=out)
-    assert launcher.start() is None, out.getvalue()
-    rclpy.init()
-    node = rclpy.create_node("generator_client")
-    statuses, candidates = [], []
-    node.create_subscription(RequestStatus, "/s3/status", statuses.append, QOS)
-    node.create_subscription(MotionCandidate, "/s3/candidates", candidates.append, QOS)
-    pub = node.create_publisher(PromptRequest, "/s3/prompt", QOS)
-    deadline = time.monotonic() + 20
-    while pub.get_subscription_count() == 0 or node.count_publishers("/s3/status") == 0:
-        rclpy.spin_once(node, timeout_sec=0.05)
-        assert time.monotonic() < deadline, "generator not discovered"
-    yield node, pub, statuses, candidates
-    node.destroy_node()
-    rclpy.shutdown()
-    launcher.stop()
+    spec = NodeSpec(name="generator", command=["generator"], package="s3_generator",
+                    parameters={"max_num_candidates": 32}, ready_timeout=60)
+    with running([spec], "generator_client") as (node, _):
+        statuses, candidates = [], []
+        node.create_subscription(RequestStatus, "/s3/status", statuses.append, QOS)
+        node.create_subscription(MotionCandidate, "/s3/candidates", candidates.append, QOS)
+        pub = node.create_publisher(PromptRequest, "/s3/prompt", QOS)
+        spin_until(node, lambda: pub.get_subscription_count() > 0
+                   and node.count_publishers("/s3/status") > 0, timeout=20)
+        yield node, pub, statuses, candidates
 
 
 def send(graph, request_id, text, n=0, seed=0, options=()):
@@ -46,11 +34,7 @@ def send(graph, request_id, text, n=0, seed=0, options=()):
 
 
 def wait_for(graph, predicate, timeout=30.0):
-    node = graph[0]
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        rclpy.spin_once(node, timeout_sec=0.05)
-        assert time.monotonic() < deadline, "timed out"
+    spin_until(graph[0], predicate, timeout)
 
 
 def test_candidates_stream_for_a_request(graph):

@@ -6,7 +6,10 @@ An operator's and a script's client, usable where ``ros2 topic pub`` is not inst
 
 It waits for the request's candidates (or its FAILED status), prints one line per candidate,
 writes each as ``candidate_<i>.npy`` ((T, 22, 3) m, Z-up, 20 fps) into ``out_dir`` when given,
-and exits 0 when all candidates arrived, 1 on failure or ``timeout`` seconds.
+and exits 0 when all candidates arrived, 1 on failure or ``timeout`` seconds. With
+``references_per_candidate`` > 0 it also waits for that many robot references per candidate on
+``/s3/references`` and saves each as ``reference_<i>_<retargeter>.npz`` (joint_pos (T, 29) rad,
+base_pos (T, 3) m, base_quat (T, 4) wxyz, fps).
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import rclpy
 from rclpy.node import Node
-from s3_msgs.msg import MotionCandidate, Option, PromptRequest, RequestStatus
+from s3_msgs.msg import MotionCandidate, Option, PromptRequest, RequestStatus, RobotReference
 
 from s3.launcher import READY_MARKER
 
@@ -36,12 +39,16 @@ class PromptClient(Node):
         out = str(self.declare_parameter("out_dir", "").value)
         self.out_dir = Path(out) if out else None
         self.timeout = float(self.declare_parameter("timeout", 60.0).value)
+        self.refs_per_candidate = int(self.declare_parameter("references_per_candidate", 0).value)
+        self.references: list[RobotReference] = []
         self.request_id = uuid.uuid4().hex[:12]
         self.candidates: dict[int, MotionCandidate] = {}
         self.failed: str | None = None
         self.pub = self.create_publisher(PromptRequest, "/s3/prompt", RELIABLE)
         self.create_subscription(MotionCandidate, "/s3/candidates", self.on_candidate, RELIABLE)
         self.create_subscription(RequestStatus, "/s3/status", self.on_status, RELIABLE)
+        self.create_subscription(RobotReference, "/s3/references", self.on_reference, RELIABLE)
+        self.dropped = 0
 
     def send(self) -> None:
         msg = PromptRequest(request_id=self.request_id, text=self.text, num_candidates=self.n,
@@ -62,12 +69,33 @@ class PromptClient(Node):
             self.out_dir.mkdir(parents=True, exist_ok=True)
             np.save(self.out_dir / f"candidate_{msg.candidate_index}.npy", clip.joints)
 
+    def on_reference(self, msg: RobotReference) -> None:
+        if msg.request_id != self.request_id:
+            return
+        self.references.append(msg)
+        print(f"reference {msg.candidate_index} ({msg.retargeter}): {msg.num_frames} frames at "
+              f"{msg.fps:.0f} Hz, {msg.compute_time:.2f} s CPU", flush=True)
+        if self.out_dir is not None:
+            t = msg.num_frames
+            np.savez(self.out_dir / f"reference_{msg.candidate_index}_{msg.retargeter}.npz",
+                     joint_pos=np.asarray(msg.joint_positions).reshape(t, 29),
+                     base_pos=np.asarray(msg.base_position).reshape(t, 3),
+                     base_quat=np.asarray(msg.base_orientation).reshape(t, 4), fps=msg.fps)
+
     def on_status(self, msg: RequestStatus) -> None:
-        if msg.request_id == self.request_id and msg.state == RequestStatus.FAILED:
+        if msg.request_id != self.request_id:
+            return
+        if msg.state == RequestStatus.FAILED:
             self.failed = msg.message
+        elif msg.state == RequestStatus.CANDIDATE_FAILED:
+            self.dropped += 1
+            print(f"candidate {msg.candidate_index} dropped by {msg.node}: {msg.message}", flush=True)
 
     def done(self) -> bool:
-        return self.failed is not None or len(self.candidates) >= self.n
+        if self.failed is not None or len(self.candidates) < self.n:
+            return self.failed is not None
+        wanted = self.n * self.refs_per_candidate - self.dropped
+        return len(self.references) >= wanted
 
 
 def main(args: list[str] | None = None) -> int:
@@ -95,10 +123,12 @@ def main(args: list[str] | None = None) -> int:
     if result is not None:
         print(f"request failed: {result}", flush=True)
         return 1
-    if count < node.n:
-        print(f"timed out with {count} of {node.n} candidates", flush=True)
+    if count < node.n or not node.done():
+        print(f"timed out with {count} of {node.n} candidates and {len(node.references)} "
+              "references", flush=True)
         return 1
-    print(f"received all {count} candidates", flush=True)
+    print(f"received all {count} candidates" + (
+        f" and {len(node.references)} references" if node.refs_per_candidate else ""), flush=True)
     return 0
 
 

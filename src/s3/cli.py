@@ -18,7 +18,6 @@ from s3.bootstrap import COMMANDS, usage
 from s3.errors import S3Error
 
 NOT_YET = (
-    ("retargeters (direction-matching IK, position-matching)", "issue 4"),
     ("verifier pool (rollouts, SONIC policy interface, criteria and gate)", "issue 5"),
     ("model-based whole-body controller (the verifier's weight-free default policy)", "issue 6"),
     ("MoMask generator backend", "issue 7"),
@@ -125,24 +124,36 @@ def cmd_demo(args: list[str]) -> int:
     ok = result.failed_node == "hold_stance" and result.node_exit_code == 0
     print(f"   graph {'ran' if ok else 'FAILED'}: {result.reason}")
 
-    gen_launch = root / "s3_generator" / "launch" / "generate.yaml"
+    gen_launch = root / "s3_retarget" / "launch" / "sample_retarget.yaml"
     cand_dir = out / "candidates"
-    for old in cand_dir.glob("candidate_*.npy"):
+    for old in [*cand_dir.glob("candidate_*.npy"), *cand_dir.glob("reference_*.npz")]:
         old.unlink()
-    print(f"\n4. Sample: {gen_launch.relative_to(root)}: the generator node (procedural "
-          "text-to-motion) serving one prompt over /s3/prompt, N = 8 candidates")
+    print(f"\n4. Sample and retarget: {gen_launch.relative_to(root)}: the generator node "
+          "(procedural text-to-motion) serving one prompt over /s3/prompt, N = 8, and the "
+          "retargeter node turning each candidate into G1 references (direction and position "
+          "matching)")
     gen = Launcher(load_launch_file(gen_launch)).run()
     gen_ok = gen.failed_node == "prompt" and gen.node_exit_code == 0
-    print(f"   generator {'ran' if gen_ok else 'FAILED'}: {gen.reason}")
+    print(f"   pipeline {'ran' if gen_ok else 'FAILED'}: {gen.reason}")
     files = sorted(cand_dir.glob("candidate_*.npy"), key=lambda p: int(p.stem.split("_")[1]))
     if files:
         from s3.render import render_skeleton_sheet
         sheet = render_skeleton_sheet([np.load(f) for f in files], out / "candidates.png",
                                       titles=[f.stem for f in files])
         print(f"   {len(files)} candidates saved in {cand_dir}, contact sheet: {sheet}")
+    ref_file = cand_dir / "reference_0_direction.npz"
+    if ref_file.is_file():
+        from s3.render import render_reference_strip
+        ref = np.load(ref_file)
+        try:
+            strip = render_reference_strip(g1, ref["joint_pos"], ref["base_pos"], ref["base_quat"],
+                                           out / "reference_0_direction.png")
+            print(f"   candidate 0 on the G1 (direction matching, kinematic): {strip}")
+        except S3Error as exc:
+            print(f"   no picture of the reference: {exc}")
     ok = ok and gen_ok
 
-    print("\nNot there yet (the candidates are not retargeted, simulated or executed yet):")
+    print("\nNot there yet (the references are not simulated, selected or executed yet):")
     for what, where in NOT_YET:
         print(f"   - {what}: {where}")
     return 0 if ok else 1

@@ -42,6 +42,25 @@ def save_png(image: np.ndarray, path: str | Path) -> Path:
     return path
 
 
+def render_reference_strip(g1: G1Model, joint_pos: np.ndarray, base_pos: np.ndarray,
+                           base_quat: np.ndarray, path: str | Path, frames: int = 6,
+                           size: tuple[int, int] = (320, 400)) -> Path:
+    """A row of ``frames`` evenly spaced poses of a G1 reference, posed kinematically.
+
+    ``joint_pos`` (T, 29) rad MuJoCo order, ``base_pos`` (T, 3) m, ``base_quat`` (T, 4) wxyz.
+    """
+    data = mujoco.MjData(g1.model)
+    width, height = size
+    tiles = []
+    for t in np.linspace(0, joint_pos.shape[0] - 1, frames).astype(int):
+        data.qpos[0:3], data.qpos[3:7] = base_pos[t], base_quat[t]
+        data.qpos[g1.qpos_adr] = joint_pos[t]
+        mujoco.mj_forward(g1.model, data)
+        tiles.append(render_frame(g1, data, width=width, height=height, distance=2.4,
+                                  azimuth=150.0, elevation=-10.0))
+    return save_png(np.concatenate(tiles, axis=1), path)
+
+
 def render_stance(g1: G1Model, path: str | Path) -> Path:
     """Picture of the G1 standing at its default stance."""
     data = g1.make_data()

@@ -1,0 +1,77 @@
+"""The retargeter node: one reference per candidate; bad candidates fail alone."""
+
+import numpy as np
+import pytest
+
+from s3 import g1_spec
+from s3.launcher import NodeSpec
+
+rclpy = pytest.importorskip("rclpy")
+from ros_graph import QOS, running, wait_for  # noqa: E402
+from s3_msgs.msg import MotionCandidate, PromptRequest, RequestStatus, RobotReference  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def graph():
+    specs = [
+        NodeSpec(name="generator", command=["generator"], package="s3_generator", ready_timeout=60),
+        NodeSpec(name="retargeter", command=["retargeter"], package="s3_retarget",
+                 parameters={"retargeters": ["direction", "position"]}, ready_timeout=60),
+    ]
+    with running(specs, "retarget_client") as (node, out):
+        statuses, refs = [], []
+        node.create_subscription(RequestStatus, "/s3/status", statuses.append, QOS)
+        node.create_subscription(RobotReference, "/s3/references", refs.append, QOS)
+        prompt = node.create_publisher(PromptRequest, "/s3/prompt", QOS)
+        cand = node.create_publisher(MotionCandidate, "/s3/candidates", QOS)
+        wait_for(node, lambda: prompt.get_subscription_count() > 0 and cand.get_subscription_count() > 0
+                 and node.count_publishers("/s3/references") > 0, timeout=30)
+        yield node, prompt, cand, statuses, refs, out
+
+
+def test_each_candidate_gets_a_reference_per_retargeter(graph):
+    node, prompt, _, statuses, refs, out = graph
+    prompt.publish(PromptRequest(request_id="rt1", text="a person waves", num_candidates=2, seed=4))
+    wait_for(node, lambda: len([r for r in refs if r.request_id == "rt1"]) == 4)
+    mine = sorted((r.candidate_index, r.retargeter) for r in refs if r.request_id == "rt1")
+    assert mine == [(0, "direction"), (0, "position"), (1, "direction"), (1, "position")]
+    for r in refs:
+        q = np.asarray(r.joint_positions).reshape(r.num_frames, 29)
+        assert r.fps == 50.0 and list(r.joint_names) == list(g1_spec.JOINT_NAMES)
+        assert np.all(q >= g1_spec.JOINT_LOWER - 1e-5) and np.all(q <= g1_spec.JOINT_UPPER + 1e-5)
+        quat = np.asarray(r.base_orientation).reshape(r.num_frames, 4)
+        np.testing.assert_allclose(np.linalg.norm(quat, axis=1), 1.0, atol=1e-4)
+
+
+def candidate(rid, joints, index=0, num_joints=22):
+    msg = MotionCandidate(request_id=rid, candidate_index=index, num_candidates=5, fps=20.0,
+                          num_frames=joints.shape[0], num_joints=num_joints, generator="test")
+    msg.joint_positions = joints.astype(np.float32).ravel()
+    return msg
+
+
+def test_bad_candidates_fail_alone(graph):
+    from s3_generator.backends import make_backend
+    node, _, cand, statuses, refs, _ = graph
+    good = make_backend("procedural").generate("a person squats", 0).joints
+    nan = good.copy()
+    nan[5, 3, 1] = np.nan
+    bad = {
+        0: candidate("rt2", nan, 0),
+        1: candidate("rt2", good[:, :21], 1, num_joints=21),
+        2: candidate("rt2", good[:1], 2),
+        3: candidate("rt2", good * 10.0, 3),
+    }
+    for msg in bad.values():
+        cand.publish(msg)
+    cand.publish(candidate("rt2", good, 4))
+    wait_for(node, lambda: any(r.request_id == "rt2" and r.candidate_index == 4 for r in refs))
+    reasons = {}
+    for s in statuses:
+        if s.request_id == "rt2" and s.state == RequestStatus.CANDIDATE_FAILED:
+            reasons.setdefault(s.candidate_index, s.message)
+    assert "NaN" in reasons[0]
+    assert "22" in reasons[1]
+    assert "at least 2 frames" in reasons[2]
+    assert "human size" in reasons[3]
+    assert not any(r.request_id == "rt2" and r.candidate_index < 4 for r in refs)
