@@ -5,14 +5,15 @@ PACKAGE = "s3_verifier"
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=[PACKAGE],
+    packages=[PACKAGE, f"{PACKAGE}.policies"],
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/launch", ["launch/pipeline.yaml"]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
     description="Verifier node: MuJoCo rollouts of references under the tracking policy (issue 5).",
     license="Apache-2.0",
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": ["verifier = s3_verifier.verifier_node:main"]},
 )

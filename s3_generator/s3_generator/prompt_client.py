@@ -22,7 +22,8 @@ from pathlib import Path
 import numpy as np
 import rclpy
 from rclpy.node import Node
-from s3_msgs.msg import MotionCandidate, Option, PromptRequest, RequestStatus, RobotReference
+from s3_msgs.msg import (MotionCandidate, Option, PromptRequest, RequestStatus, RobotReference,
+                         RolloutOutcome)
 
 from s3.launcher import READY_MARKER
 
@@ -41,6 +42,8 @@ class PromptClient(Node):
         self.timeout = float(self.declare_parameter("timeout", 60.0).value)
         self.refs_per_candidate = int(self.declare_parameter("references_per_candidate", 0).value)
         self.references: list[RobotReference] = []
+        self.wait_outcomes = bool(self.declare_parameter("wait_outcomes", False).value)
+        self.outcomes: list[RolloutOutcome] = []
         self.request_id = uuid.uuid4().hex[:12]
         self.candidates: dict[int, MotionCandidate] = {}
         self.failed: str | None = None
@@ -48,6 +51,7 @@ class PromptClient(Node):
         self.create_subscription(MotionCandidate, "/s3/candidates", self.on_candidate, RELIABLE)
         self.create_subscription(RequestStatus, "/s3/status", self.on_status, RELIABLE)
         self.create_subscription(RobotReference, "/s3/references", self.on_reference, RELIABLE)
+        self.create_subscription(RolloutOutcome, "/s3/outcomes", self.on_outcome, RELIABLE)
         self.dropped = 0
 
     def send(self) -> None:
@@ -82,6 +86,19 @@ class PromptClient(Node):
                      base_pos=np.asarray(msg.base_position).reshape(t, 3),
                      base_quat=np.asarray(msg.base_orientation).reshape(t, 4), fps=msg.fps)
 
+    def on_outcome(self, msg: RolloutOutcome) -> None:
+        if msg.request_id != self.request_id:
+            return
+        self.outcomes.append(msg)
+        gate = ("PASS", "CAUTION", "REJECT")[msg.gate] if msg.gate < 3 else str(msg.gate)
+        detail = msg.error or (f"e = {msg.tracking_error:.3f} rad, min pelvis "
+                               f"{msg.min_pelvis_height:.2f} m"
+                               + (f", fell ({msg.fallen_reason}) in {msg.failed_part} at "
+                                  f"{msg.time_of_fall:.1f} s" if not msg.upright else ""))
+        print(f"outcome {msg.candidate_index} ({msg.retargeter}, policy {msg.policy}"
+              f"{'' if msg.policy_is_deployment else ', NOT the deployment policy'}): {gate}; "
+              f"{detail}", flush=True)
+
     def on_status(self, msg: RequestStatus) -> None:
         if msg.request_id != self.request_id:
             return
@@ -95,7 +112,9 @@ class PromptClient(Node):
         if self.failed is not None or len(self.candidates) < self.n:
             return self.failed is not None
         wanted = self.n * self.refs_per_candidate - self.dropped
-        return len(self.references) >= wanted
+        if len(self.references) < wanted:
+            return False
+        return not self.wait_outcomes or len(self.outcomes) >= len(self.references)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -21,9 +21,10 @@ float32 time_of_fall       # [s] from the rollout start; negative if it did not 
 float32 tracking_error     # e: mean absolute joint error over joints and clip frames [rad]
 float32 min_pelvis_height  # [m]
 float32 max_tilt           # [rad] of the pelvis up-axis from vertical
-float32 max_joint_rate     # [rad/s] largest reference joint speed
+float32 max_joint_rate     # [rad/s] largest reference joint speed in the clip (the gate uses it)
 float32 max_joint_rate_rollout  # [rad/s] largest simulated joint speed
-float32 start_deviation    # [rad] of the reference's first frame from the standing pose
+float32 start_deviation    # [rad] L2 norm of the reference's first clip frame minus the standing pose
+bool above_export_floor    # the simulated pelvis stayed above 0.5 m throughout
 float32 compute_time       # [s] CPU seconds of the rollout
 
 # Optional achieved trajectory (empty when not requested), at fps, T frames.

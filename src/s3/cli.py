@@ -18,8 +18,9 @@ from s3.bootstrap import COMMANDS, usage
 from s3.errors import S3Error
 
 NOT_YET = (
-    ("verifier pool (rollouts, SONIC policy interface, criteria and gate)", "issue 5"),
-    ("model-based whole-body controller (the verifier's weight-free default policy)", "issue 6"),
+    ("model-based whole-body controller (the verifier's weight-free default policy; until "
+     "then 'pd' falls and SONIC needs NVIDIA's ONNX files)", "issue 6"),
+    ("verifier pool spread over hosts", "a later issue"),
     ("MoMask generator backend", "issue 7"),
     ("selector, clip streaming with stance blends, G1 bridge with arming/e-stop, MCAP recorder",
      "later issues"),
@@ -124,14 +125,16 @@ def cmd_demo(args: list[str]) -> int:
     ok = result.failed_node == "hold_stance" and result.node_exit_code == 0
     print(f"   graph {'ran' if ok else 'FAILED'}: {result.reason}")
 
-    gen_launch = root / "s3_retarget" / "launch" / "sample_retarget.yaml"
+    gen_launch = root / "s3_verifier" / "launch" / "pipeline.yaml"
     cand_dir = out / "candidates"
     for old in [*cand_dir.glob("candidate_*.npy"), *cand_dir.glob("reference_*.npz")]:
         old.unlink()
-    print(f"\n4. Sample and retarget: {gen_launch.relative_to(root)}: the generator node "
-          "(procedural text-to-motion) serving one prompt over /s3/prompt, N = 8, and the "
+    print(f"\n4. Sample, retarget, simulate: {gen_launch.relative_to(root)}: the generator node "
+          "(procedural text-to-motion) serving one prompt over /s3/prompt, N = 8; the "
           "retargeter node turning each candidate into G1 references (direction and position "
-          "matching)")
+          "matching); the verifier rolling each out in MuJoCo with its stance blends. Its "
+          "policy here is 'pd', the naive baseline without balance (the whole-body controller "
+          "and SONIC's weights are not here), so expect falls: the verdicts are real")
     gen = Launcher(load_launch_file(gen_launch)).run()
     gen_ok = gen.failed_node == "prompt" and gen.node_exit_code == 0
     print(f"   pipeline {'ran' if gen_ok else 'FAILED'}: {gen.reason}")
@@ -153,7 +156,7 @@ def cmd_demo(args: list[str]) -> int:
             print(f"   no picture of the reference: {exc}")
     ok = ok and gen_ok
 
-    print("\nNot there yet (the references are not simulated, selected or executed yet):")
+    print("\nNot there yet (nothing is selected or executed yet):")
     for what, where in NOT_YET:
         print(f"   - {what}: {where}")
     return 0 if ok else 1

@@ -1,0 +1,1 @@
+"""Tracking policies of the verifier."""

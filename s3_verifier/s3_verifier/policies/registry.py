@@ -1,0 +1,25 @@
+"""Policies by name."""
+
+from __future__ import annotations
+
+from s3_verifier.policies.base import Policy, PolicyError
+
+POLICIES = ("pd", "sonic", "wbc")
+
+
+def make_policy(name: str, sonic_model_dir: str = "", threads: int = 1) -> Policy:
+    """The policy called ``name``; raises PolicyError naming the problem."""
+    if name == "pd":
+        from s3_verifier.policies.pd import PDPolicy
+        return PDPolicy()
+    if name == "sonic":
+        if not sonic_model_dir:
+            raise PolicyError("policy 'sonic' needs the folder of NVIDIA's model_encoder.onnx and "
+                              "model_decoder.onnx (parameter sonic_model_dir); get them from "
+                              "HuggingFace nvidia/GEAR-SONIC")
+        from s3_verifier.policies.sonic import SonicPolicy
+        return SonicPolicy(sonic_model_dir, threads=threads)
+    if name == "wbc":
+        raise PolicyError("policy 'wbc' (the model-based whole-body controller) is not built yet; "
+                          "it is the whole-body-controller issue's work. Use 'pd' or 'sonic'")
+    raise PolicyError(f"unknown policy {name!r}; known: {', '.join(POLICIES)}")

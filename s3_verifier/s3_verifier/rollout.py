@@ -1,0 +1,115 @@
+"""Deterministic MuJoCo rollouts of references under a tracking policy, several in lockstep.
+
+Each robot starts at rest in the default stance on flat ground, at the reference's first
+position and heading, and executes the reference *with its stance blends* (``s3.stance_blend``),
+as the bridge will stream it. The policy runs at 50 Hz (one batched call per tick for all
+robots); the explicit PD (``s3.pd_control``) applies its command at every 200 Hz physics step.
+A robot that falls hard (pelvis below 0.25 m or tilt above 60 degrees) stops there; the verdict
+is computed on what ran.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from s3 import criteria
+from s3.g1_model import G1Model
+from s3.pd_control import PDCommand, pd_torque
+from s3.robot_reference import RobotReference
+from s3.stance_blend import ExecutedTimeline, with_stance_blends
+
+from s3_verifier.policies.base import Policy, RobotState
+
+
+@dataclass
+class RolloutResult:
+    """One rollout: the verdict, what was simulated, and what it cost.
+
+    achieved_q: (T', 29) rad, achieved_base_pos (T', 3) m, achieved_base_quat (T', 4) wxyz,
+    one row per control frame (T' < T when the robot fell and the rollout stopped).
+    """
+
+    verdict: criteria.Verdict
+    policy: str
+    timeline: ExecutedTimeline
+    achieved_q: np.ndarray
+    achieved_base_pos: np.ndarray
+    achieved_base_quat: np.ndarray
+    cpu_seconds: float
+
+
+def _state(g1: G1Model, datas: list[mujoco.MjData]) -> RobotState:
+    qpos = np.stack([d.qpos for d in datas])
+    qvel = np.stack([d.qvel for d in datas])
+    return RobotState(q=qpos[:, g1.qpos_adr], dq=qvel[:, g1.dof_adr], base_pos=qpos[:, 0:3],
+                      base_quat=qpos[:, 3:7], base_lin_vel=qvel[:, 0:3],
+                      gyro=qvel[:, 3:6])  # free-joint angular velocity is in the body frame
+
+
+def rollout_batch(g1: G1Model, policy: Policy, references: list[RobotReference],
+                  stop_after_fall: bool = True) -> list[RolloutResult]:
+    """Roll out ``references`` in lockstep under ``policy``; one result per reference."""
+    t0 = time.process_time()
+    timelines = [with_stance_blends(r, g1.nominal_pelvis_height) for r in references]
+    refs = [tl.reference for tl in timelines]
+    if any(abs(r.fps * g1.dt * round(1.0 / (r.fps * g1.dt)) - 1.0) > 1e-9 for r in refs):
+        raise ValueError("reference rate must divide the physics rate (50 Hz on 200 Hz)")
+    substeps = int(round(1.0 / (refs[0].fps * g1.dt)))
+    datas = []
+    for r in refs:
+        d = mujoco.MjData(g1.model)
+        yaw = 2.0 * np.arctan2(r.base_quat[0, 3], r.base_quat[0, 0])
+        g1.reset_to_stance(d, pelvis_xy=(float(r.base_pos[0, 0]), float(r.base_pos[0, 1])), yaw=yaw)
+        datas.append(d)
+    policy.reset(refs)
+    b = len(refs)
+    horizon = max(r.num_frames for r in refs)
+    q_log = [np.zeros((r.num_frames, 29)) for r in refs]
+    qd_log = [np.zeros((r.num_frames, 29)) for r in refs]
+    pos_log = [np.zeros((r.num_frames, 3)) for r in refs]
+    quat_log = [np.zeros((r.num_frames, 4)) for r in refs]
+    length = [r.num_frames for r in refs]
+    active = np.ones(b, dtype=bool)
+    for k in range(horizon):
+        for i in range(b):
+            if active[i] and k >= refs[i].num_frames:
+                active[i] = False
+        if not active.any():
+            break
+        state = _state(g1, datas)
+        for i in np.flatnonzero(active):
+            q_log[i][k], qd_log[i][k] = state.q[i], state.dq[i]
+            pos_log[i][k], quat_log[i][k] = state.base_pos[i], state.base_quat[i]
+            if stop_after_fall and (state.base_pos[i, 2] < criteria.FALL_PELVIS_HEIGHT or
+                                    criteria.tilt(state.base_quat[i][None])[0] > criteria.FALL_TILT):
+                active[i] = False
+                length[i] = k + 1
+        if not active.any():
+            break
+        command = policy.act(state, np.full(b, k, dtype=np.int64))
+        for i in np.flatnonzero(active):
+            d = datas[i]
+            cmd = PDCommand(q_target=command.q_target[i], dq_target=command.dq_target[i],
+                            tau_ff=command.tau_ff[i], kp=command.kp[i], kd=command.kd[i])
+            for _ in range(substeps):
+                d.ctrl[g1.actuator_ids] = pd_torque(cmd, d.qpos[g1.qpos_adr], d.qvel[g1.dof_adr])
+                mujoco.mj_step(g1.model, d)
+            if not np.isfinite(d.qpos).all():
+                active[i] = False
+                length[i] = k + 1
+    cpu = (time.process_time() - t0) / max(b, 1)
+    results = []
+    for i, (tl, r) in enumerate(zip(timelines, refs)):
+        n = length[i]
+        verdict = criteria.evaluate(
+            sim_height=pos_log[i][:n, 2], sim_quat=quat_log[i][:n], sim_q=q_log[i][:n],
+            ref_height=r.base_pos[:, 2], ref_quat=r.base_quat, ref_q=r.joint_pos,
+            ref_qdot=r.joint_vel, phase=tl.phase, fps=r.fps, sim_qdot=qd_log[i][:n])
+        results.append(RolloutResult(verdict=verdict, policy=policy.name, timeline=tl,
+                                     achieved_q=q_log[i][:n], achieved_base_pos=pos_log[i][:n],
+                                     achieved_base_quat=quat_log[i][:n], cpu_seconds=cpu))
+    return results

@@ -1,0 +1,76 @@
+"""Rollouts: the executed timeline with stance blends, determinism, lockstep batching."""
+
+import numpy as np
+import pytest
+
+from s3 import g1_spec
+from s3.g1_model import load_g1
+from s3.stance_blend import with_stance_blends
+
+from s3_generator.backends import make_backend
+from s3_retarget.direction_matching import DirectionMatchingRetargeter
+from s3_verifier.policies.base import PolicyError
+from s3_verifier.policies.pd import PDPolicy
+from s3_verifier.policies.registry import make_policy
+from s3_verifier.rollout import rollout_batch
+
+
+@pytest.fixture(scope="module")
+def g1():
+    return load_g1()
+
+
+@pytest.fixture(scope="module")
+def refs(g1):
+    r = DirectionMatchingRetargeter(g1)
+    gen = make_backend("procedural")
+    return [r.retarget(gen.generate(p, 0)) for p in ("a person waves", "a person squats")]
+
+
+def test_timeline_blends_in_and_out_of_the_stance(g1, refs):
+    ref = refs[0]
+    tl = with_stance_blends(ref, g1.nominal_pelvis_height)
+    full = tl.reference
+    assert full.num_frames == ref.num_frames + 151 + 101
+    assert list(np.unique(tl.phase)) == [0, 1, 2] and tl.clip_frames().sum() == ref.num_frames
+    np.testing.assert_allclose(full.joint_pos[0], g1_spec.DEFAULT_STANCE)
+    np.testing.assert_allclose(full.joint_pos[-1], g1_spec.DEFAULT_STANCE)
+    np.testing.assert_allclose(full.joint_pos[tl.phase == 1], ref.joint_pos)
+    assert abs(full.base_pos[0, 2] - g1.nominal_pelvis_height) < 1e-9
+    steps = np.abs(np.diff(full.joint_pos, axis=0)).max()
+    assert steps < 0.2  # the cosine blends add no jumps
+    assert np.abs(full.joint_vel[0]).max() < 0.05  # starts at rest
+
+
+def test_same_reference_gives_bit_identical_rollouts(g1, refs):
+    a = rollout_batch(g1, PDPolicy(), refs[:1])[0]
+    b = rollout_batch(g1, PDPolicy(), refs[:1])[0]
+    assert np.array_equal(a.achieved_q, b.achieved_q)
+    assert np.array_equal(a.achieved_base_pos, b.achieved_base_pos)
+    assert a.verdict == b.verdict
+
+
+def test_lockstep_batch_equals_one_at_a_time(g1, refs):
+    batch = rollout_batch(g1, PDPolicy(), refs)
+    for ref, together in zip(refs, batch):
+        alone = rollout_batch(g1, PDPolicy(), [ref])[0]
+        assert np.array_equal(alone.achieved_q, together.achieved_q)
+
+
+def test_pd_alone_falls_and_says_where(g1, refs):
+    # The naive baseline: PD to the reference with no balance tips over during the blend-in.
+    result = rollout_batch(g1, PDPolicy(), refs[:1])[0]
+    v = result.verdict
+    assert result.policy == "pd"
+    assert v.fallen and v.gate == 2 and v.failed_part == "blend_in" and v.time_of_fall > 0.5
+    assert result.achieved_q.shape[0] < result.timeline.reference.num_frames
+
+
+@pytest.mark.parametrize("name, message", [
+    ("sonic", "model_encoder.onnx"),
+    ("wbc", "not built yet"),
+    ("nope", "unknown policy"),
+])
+def test_unavailable_policies_say_why(name, message):
+    with pytest.raises(PolicyError, match=message):
+        make_policy(name)
