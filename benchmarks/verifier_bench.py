@@ -4,12 +4,16 @@ Run: ./s3 bench verifier
 Prints, for 5 s references with their 3 s + 2 s stance blends (10 s simulated, 2000 physics
 steps at 200 Hz, 500 policy ticks at 50 Hz): physics alone (PD to a fixed pose, no policy), the
 'pd' policy one at a time and 8 in lockstep, and the wall time for 8 candidates. SONIC's network
-cost per tick is printed by ./s3 bench sonic; a SONIC rollout costs the physics plus 500 ticks.
+cost per tick is printed by ./s3 bench sonic; here full SONIC rollouts with full-size random
+networks (the real layer widths; a random policy falls, so rollouts are held to full length).
 """
 
 from __future__ import annotations
 
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -56,6 +60,27 @@ def main() -> None:
     eight, wall = time.process_time() - t0, time.perf_counter() - w0
     print(f"'pd' rollout, full 10 s: {one:.3f} s CPU one at a time; {eight / 8:.3f} s CPU per "
           f"candidate with 8 in lockstep; wall for 8 candidates {wall:.2f} s (one process)")
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "s3_verifier" / "test"))
+    import sonic_models
+    from s3_verifier.policies.sonic import SonicPolicy
+    with tempfile.TemporaryDirectory() as folder:
+        sonic_models.write_random(folder, small=False, dynamic_batch=False)
+        for rebatch, prune, label in ((False, False, "batch 1 as released, looped"),
+                                      (False, True, "batch 1 as released, looped"),
+                                      (True, False, "batch 1 release given a batch axis"),
+                                      (True, True, "batch 1 release given a batch axis")):
+            policy = SonicPolicy(folder, threads=1, prune_encoder=prune,
+                                 batch_fixed_models=rebatch)
+            t0 = time.process_time()
+            rollout_batch(g1, policy, refs[:1], stop_after_fall=False)
+            one = time.process_time() - t0
+            t0, w0 = time.process_time(), time.perf_counter()
+            rollout_batch(g1, policy, refs, stop_after_fall=False)
+            eight, wall = time.process_time() - t0, time.perf_counter() - w0
+            print(f"'sonic' full-size random nets, {label}, encoder "
+                  f"{'pruned' if prune else 'full'}: {one:.2f} s CPU per candidate one at a "
+                  f"time; {eight / 8:.2f} s CPU per candidate 8 in lockstep; wall for 8 "
+                  f"{wall:.2f} s (one process)")
 
 
 if __name__ == "__main__":

@@ -9,6 +9,8 @@ own ``verifier_id``; spreading one request's work over them is a later issue.
 Parameters: ``policy`` (pd, sonic, wbc; default pd until the whole-body controller lands),
 ``deployment_policy`` (the policy the bridge runs, default sonic: outcomes from any other
 policy carry policy_is_deployment = false and the node warns loudly), ``sonic_model_dir``,
+``sonic_prune_encoder`` (run only the encoder's G1 branch, checked identical at load),
+``sonic_batch_models`` (give the release's batch-1 models a batch axis: one call per tick),
 ``publish_trajectory`` (include the achieved trajectory), ``batch_window`` (s),
 ``max_batch``, ``mjcf``, ``verifier_id`` (default: the node name).
 """
@@ -42,6 +44,9 @@ class VerifierNode(Node):
         self.policy_name = str(self.declare_parameter("policy", "pd").value)
         self.deployment = str(self.declare_parameter("deployment_policy", "sonic").value)
         model_dir = str(self.declare_parameter("sonic_model_dir", "").value)
+        self.sonic_options = {
+            "sonic_prune_encoder": bool(self.declare_parameter("sonic_prune_encoder", False).value),
+            "sonic_batch_models": bool(self.declare_parameter("sonic_batch_models", False).value)}
         self.publish_trajectory = bool(self.declare_parameter("publish_trajectory", False).value)
         self.window = float(self.declare_parameter("batch_window", 0.5).value)
         self.max_batch = int(self.declare_parameter("max_batch", 8).value)
@@ -68,7 +73,7 @@ class VerifierNode(Node):
         if self.policy is not None:
             return ""
         try:
-            self.policy = make_policy(self.policy_name, self.model_dir)
+            self.policy = make_policy(self.policy_name, self.model_dir, **self.sonic_options)
         except S3Error as exc:
             self.get_logger().error(f"policy {self.policy_name!r} unavailable: {exc}")
             return str(exc)

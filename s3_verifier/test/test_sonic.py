@@ -554,3 +554,33 @@ def test_pruning_refuses_an_encoder_of_another_structure(tmp_path):
     assert pruned is None and "ReduceSum" in message
     with pytest.raises(PolicyError, match="cannot prune"):
         build(tmp_path, sm.probe_encoder(0), sm.probe_decoder(0), prune_encoder=True)
+
+
+def test_fixed_batch_models_can_be_rebatched(tmp_path):
+    """The release's batch-1 models get a batch axis on request; per-robot outputs match."""
+    import sonic_models as models
+
+    from s3_verifier.policies.sonic import SonicPolicy
+    models.write_random(tmp_path, small=True, dynamic_batch=False)
+    plain = SonicPolicy(tmp_path)
+    fast = SonicPolicy(tmp_path, batch_fixed_models=True)
+    assert not plain.encoder_batched and not plain.decoder_batched
+    assert fast.encoder_batched and fast.decoder_batched, fast.rebatched
+    x = np.random.default_rng(3).standard_normal((5, 1762)).astype(np.float32)
+    a = plain._run(plain.encoder, False, "encoded_tokens", x)
+    b = fast._run(fast.encoder, True, "encoded_tokens", x)
+    np.testing.assert_allclose(a, b, atol=1e-5)
+
+
+def test_pruned_and_rebatched_encoder_matches_the_full_one(tmp_path):
+    import sonic_models as models
+
+    from s3_verifier.policies.sonic import SonicPolicy
+    models.write_random(tmp_path, small=True, dynamic_batch=False)
+    plain = SonicPolicy(tmp_path)
+    fast = SonicPolicy(tmp_path, prune_encoder=True, batch_fixed_models=True)
+    assert fast.encoder_batched and fast.pruning != "off", fast.rebatched
+    x = np.zeros((3, 1762), np.float32)
+    x[:, 4:] = np.random.default_rng(5).standard_normal((3, 1758))
+    np.testing.assert_allclose(plain._run(plain.encoder, False, "encoded_tokens", x),
+                               fast._run(fast.encoder, True, "encoded_tokens", x), atol=1e-5)

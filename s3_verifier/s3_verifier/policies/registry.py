@@ -7,7 +7,8 @@ from s3_verifier.policies.base import Policy, PolicyError
 POLICIES = ("pd", "sonic", "wbc")
 
 
-def make_policy(name: str, sonic_model_dir: str = "", threads: int = 1) -> Policy:
+def make_policy(name: str, sonic_model_dir: str = "", threads: int = 1,
+                sonic_prune_encoder: bool = False, sonic_batch_models: bool = False) -> Policy:
     """The policy called ``name``; raises PolicyError naming the problem."""
     if name == "pd":
         from s3_verifier.policies.pd import PDPolicy
@@ -18,7 +19,8 @@ def make_policy(name: str, sonic_model_dir: str = "", threads: int = 1) -> Polic
                               "model_decoder.onnx (parameter sonic_model_dir); get them from "
                               "HuggingFace nvidia/GEAR-SONIC")
         from s3_verifier.policies.sonic import SonicPolicy
-        return SonicPolicy(sonic_model_dir, threads=threads)
+        return SonicPolicy(sonic_model_dir, threads=threads, prune_encoder=sonic_prune_encoder,
+                           batch_fixed_models=sonic_batch_models)
     if name == "wbc":
         raise PolicyError("policy 'wbc' (the model-based whole-body controller) is not built yet; "
                           "it is the whole-body-controller issue's work. Use 'pd' or 'sonic'")

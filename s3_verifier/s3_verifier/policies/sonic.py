@@ -467,7 +467,8 @@ class SonicPolicy(Policy):
 
     name = "sonic"
 
-    def __init__(self, model_dir: str | Path, threads: int = 1, prune_encoder: bool = False):
+    def __init__(self, model_dir: str | Path, threads: int = 1, prune_encoder: bool = False,
+                 batch_fixed_models: bool = False):
         folder = Path(model_dir)
         if not isinstance(threads, int) or threads < 1:
             raise PolicyError(f"sonic: threads must be a positive int, got {threads!r}")
@@ -506,6 +507,9 @@ class SonicPolicy(Policy):
         self.pruning = "off"
         if prune_encoder:
             self._prune(enc_path, threads)
+        self.rebatched = []
+        if batch_fixed_models:
+            self._rebatch(enc_path, dec_path, threads)
         self.threads = threads
         self.references: list[RobotReference] = []
         self.last_encoder_obs: np.ndarray | None = None
@@ -541,6 +545,41 @@ class SonicPolicy(Policy):
                               f"{diff:g}; use prune_encoder=False")
         self.encoder = session
         self.pruning = message
+        self._pruned_model = pruned
+
+    def _rebatch(self, enc_path: Path, dec_path: Path, threads: int) -> None:
+        """Give fixed-batch-1 models (the release's) a symbolic batch axis, so B robots take one
+        call per tick, if the graph allows it and batched rows match single-row runs to 1e-5.
+
+        Opt-in: a robot's outputs then depend (by ~1e-6) on which robots share its batch,
+        because ORT picks other matrix kernels; with it off, every robot's rollout is
+        bit-identical whatever it is batched with.
+        """
+        import onnx
+        for which, path, width in (("encoder", enc_path, ENCODER_DIM), ("decoder", dec_path, DECODER_DIM)):
+            if getattr(self, f"{which}_batched"):
+                continue
+            pruned = which == "encoder" and self.pruning != "off"
+            model = onnx.load(str(path)) if not pruned else self._pruned_model
+            for value in (*model.graph.input, *model.graph.output):
+                value.type.tensor_type.shape.dim[0].dim_param = "batch"
+            del model.graph.value_info[:]  # intermediate shapes may pin batch 1
+            try:
+                session = _open(model.SerializeToString(), threads)
+                x = np.random.default_rng(0).standard_normal((4, width)).astype(np.float32)
+                out = session.get_outputs()[0].name
+                together = session.run([out], {INPUT_NAME: x})[0]
+                alone = np.concatenate([session.run([out], {INPUT_NAME: x[i:i + 1]})[0]
+                                        for i in range(4)])
+            except Exception as exc:  # a graph that hard-codes batch 1 somewhere
+                self.rebatched.append(f"{which}: kept batch 1 ({exc.__class__.__name__})")
+                continue
+            if together.shape[0] != 4 or np.abs(together - alone).max() > 1e-5:
+                self.rebatched.append(f"{which}: kept batch 1 (batched rows differ)")
+                continue
+            setattr(self, which, session)
+            setattr(self, f"{which}_batched", True)
+            self.rebatched.append(f"{which}: batched")
 
     def reset(self, references: list[RobotReference]) -> None:
         """Start tracking; the heading correction is taken at the first tick that follows."""
