@@ -16,7 +16,7 @@ nodes:
     package: s3_verifier
     executable: verifier
     parameters:
-      policy: pd
+      policy: wbc
   - name: prompt
     package: s3_generator
     executable: prompt

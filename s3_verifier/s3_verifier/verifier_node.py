@@ -6,7 +6,7 @@ Subscribes ``/s3/references`` (s3_msgs/RobotReference); publishes ``/s3/outcomes
 one batched policy call per tick. Several verifier nodes can run side by side, each with its
 own ``verifier_id``; spreading one request's work over them is a later issue.
 
-Parameters: ``policy`` (pd, sonic, wbc; default pd until the whole-body controller lands),
+Parameters: ``policy`` (wbc, the weight-free whole-body controller, by default; sonic; pd),
 ``deployment_policy`` (the policy the bridge runs, default sonic: outcomes from any other
 policy carry policy_is_deployment = false and the node warns loudly), ``sonic_model_dir``,
 ``sonic_prune_encoder`` (run only the encoder's G1 branch, checked identical at load),
@@ -41,7 +41,7 @@ from s3_verifier.rollout import RolloutResult, rollout_batch
 class VerifierNode(Node):
     def __init__(self) -> None:
         super().__init__("verifier")
-        self.policy_name = str(self.declare_parameter("policy", "pd").value)
+        self.policy_name = str(self.declare_parameter("policy", "wbc").value)
         self.deployment = str(self.declare_parameter("deployment_policy", "sonic").value)
         model_dir = str(self.declare_parameter("sonic_model_dir", "").value)
         self.sonic_options = {
@@ -73,7 +73,8 @@ class VerifierNode(Node):
         if self.policy is not None:
             return ""
         try:
-            self.policy = make_policy(self.policy_name, self.model_dir, **self.sonic_options)
+            self.policy = make_policy(self.policy_name, self.model_dir, g1=self.g1,
+                                      **self.sonic_options)
         except S3Error as exc:
             self.get_logger().error(f"policy {self.policy_name!r} unavailable: {exc}")
             return str(exc)

@@ -68,9 +68,13 @@ def test_pd_alone_falls_and_says_where(g1, refs):
 
 @pytest.mark.parametrize("name, message", [
     ("sonic", "model_encoder.onnx"),
-    ("wbc", "not built yet"),
     ("nope", "unknown policy"),
 ])
 def test_unavailable_policies_say_why(name, message):
     with pytest.raises(PolicyError, match=message):
         make_policy(name)
+
+
+def test_every_policy_is_named_in_its_results(g1, refs):
+    policy = make_policy("wbc", g1=g1)
+    assert rollout_batch(g1, policy, refs[:1])[0].policy == "wbc"

@@ -18,8 +18,7 @@ from s3.bootstrap import COMMANDS, usage
 from s3.errors import S3Error
 
 NOT_YET = (
-    ("model-based whole-body controller (the verifier's weight-free default policy; until "
-     "then 'pd' falls and SONIC needs NVIDIA's ONNX files)", "issue 6"),
+    ("whole-body controller that walks forward and jumps (it falls after a few steps)", "issue 6"),
     ("verifier pool spread over hosts", "a later issue"),
     ("MoMask generator backend", "issue 7"),
     ("selector, clip streaming with stance blends, G1 bridge with arming/e-stop, MCAP recorder",
@@ -132,9 +131,10 @@ def cmd_demo(args: list[str]) -> int:
     print(f"\n4. Sample, retarget, simulate: {gen_launch.relative_to(root)}: the generator node "
           "(procedural text-to-motion) serving one prompt over /s3/prompt, N = 8; the "
           "retargeter node turning each candidate into G1 references (direction and position "
-          "matching); the verifier rolling each out in MuJoCo with its stance blends. Its "
-          "policy here is 'pd', the naive baseline without balance (the whole-body controller "
-          "and SONIC's weights are not here), so expect falls: the verdicts are real")
+          "matching); the verifier rolling each out in MuJoCo with its stance blends under "
+          "'wbc', the weight-free whole-body controller (SONIC's weights are not here; the "
+          "outcomes say it is not the deployment policy). It stands, gestures, squats and "
+          "steps in place; walking forward still falls (issue 6 is open)")
     gen = Launcher(load_launch_file(gen_launch)).run()
     gen_ok = gen.failed_node == "prompt" and gen.node_exit_code == 0
     print(f"   pipeline {'ran' if gen_ok else 'FAILED'}: {gen.reason}")

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+from s3.g1_model import G1Model
+
 from s3_verifier.policies.base import Policy, PolicyError
 
 POLICIES = ("pd", "sonic", "wbc")
 
 
 def make_policy(name: str, sonic_model_dir: str = "", threads: int = 1,
-                sonic_prune_encoder: bool = False, sonic_batch_models: bool = False) -> Policy:
+                sonic_prune_encoder: bool = False, sonic_batch_models: bool = False,
+                g1: G1Model | None = None) -> Policy:
     """The policy called ``name``; raises PolicyError naming the problem."""
     if name == "pd":
         from s3_verifier.policies.pd import PDPolicy
@@ -22,6 +25,6 @@ def make_policy(name: str, sonic_model_dir: str = "", threads: int = 1,
         return SonicPolicy(sonic_model_dir, threads=threads, prune_encoder=sonic_prune_encoder,
                            batch_fixed_models=sonic_batch_models)
     if name == "wbc":
-        raise PolicyError("policy 'wbc' (the model-based whole-body controller) is not built yet; "
-                          "it is the whole-body-controller issue's work. Use 'pd' or 'sonic'")
+        from s3_verifier.policies.wbc import WBCPolicy
+        return WBCPolicy(g1)
     raise PolicyError(f"unknown policy {name!r}; known: {', '.join(POLICIES)}")

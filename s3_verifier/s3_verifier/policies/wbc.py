@@ -1,0 +1,581 @@
+"""``wbc``: a training-free, model-based whole-body tracking controller (task-space inverse dynamics).
+
+Each 50 Hz tick, per robot, the controller copies the robot's state into a private ``MjData``,
+reads MuJoCo's joint-space inertia ``M`` (armature included) and bias forces ``h`` (Coriolis,
+centrifugal, gravity), the Jacobians of the pelvis, the feet, the sole corners and the centre of
+mass, and solves one dense QP (``daqp``)::
+
+    x = [beta (16 per stance foot), qdd (35)]
+    min  sum_k w_k |J_k qdd - a_k|^2 + w_beta |beta|^2 + w_qdd |qdd|^2
+    s.t. M_u qdd + h_u = (Jc^T G beta)_u                   (floating-base rows: Newton-Euler)
+         -tau_max <= M_a qdd + h_a - (Jc^T G beta)_a <= tau_max   (effort limits)
+         beta >= 0                                           (friction pyramid, unilateral)
+
+where the contact force at each of the 4 sole corners of a stance foot is ``G beta``, ``G``
+the 4 edges ``n +- mu t1, n +- mu t2`` of a linearised friction cone, and the actuated-row
+torque ``tau = M_a qdd + h_a - (Jc^T G beta)_a`` is eliminated (the variables are 35 + 16 per
+stance foot instead of 35 + 16 + 29). The QP is always feasible in exact arithmetic (zero
+force, zero torque, free fall satisfies every constraint); a solver failure (or a non-finite
+result) nevertheless never raises: the last good QP torque is held for up to
+``fallback_hold_ticks`` ticks, then the command falls back to a stiff PD to the reference;
+every failed tick is counted in ``infeasible_count`` (per robot).
+
+Tasks (desired accelerations ``a_k`` are PD laws; drift terms ``Jdot qdot`` are neglected,
+which is accurate at the speeds the verifier cares about):
+
+- stance feet: 6-D foot acceleration = -kd_stance * foot velocity (very high weight, a soft
+  version of the rigid contact constraint, so no equality can make the QP infeasible);
+- centre of mass: horizontal control through the divergent component of motion of the linear
+  inverted pendulum (xi = c + v/omega; desired CoP = xi + dcm_gain (xi - target), clamped into
+  the support box; c_ddot = omega^2 (c - CoP)); target = the actual sole centres weighted by the
+  weight shares the schedule previews ``com_lookahead`` s ahead (the weight moves onto the next
+  stance foot before the other lifts); vertical: PD toward the reference CoM height above the
+  reference's ground;
+- pelvis orientation toward the reference pelvis orientation;
+- swing feet: 6-D pose toward the reference foot pose (horizontal position taken relative to
+  the stance foot, so a robot that lags its reference still steps beside itself), moved
+  sideways by the DCM's lateral offset (capture step) and kept ``min_step_width`` apart;
+- joints: ``qdd = kp (q_ref - q) + kd (dq_ref - dq) + qdd_ref``; upper body weighted fully,
+  legs weakly (their motion is set by the feet, CoM and pelvis tasks; the leg term is a
+  posture regulariser).
+
+Contacts: a foot-contact schedule is derived once, at ``reset``, from the reference (forward
+kinematics of every reference frame: a foot is in contact where its lowest sole point is within
+``contact_height`` of the reference's ground and it moves slower than ``contact_speed``); in the
+simulation a foot is a stance foot when the schedule says so AND it actually touches (or is
+within ``touch_margin`` of) the floor. Lift-off gate: a foot the schedule releases stays planted
+while the other foot has not landed, or while the DCM is not yet inside the other foot's sole;
+meanwhile the controller's reference clock pauses (at most ``max_pause`` s per lift-off), so the
+swing starts where the reference's does.
+
+Actuation: ``tau_ff`` = QP torque minus the low-gain PD term at the current state, and the PD
+targets are the reference joints with ``pd_gain_fraction`` of SONIC's kp/kd. At the tick the
+motors therefore apply exactly the QP torque; during the 20 ms the command is held (4 physics
+steps) the low-gain PD adds joint stiffness and damping toward the reference, which keeps the
+held torque from drifting the robot away (pure torque held open-loop for 20 ms is less robust).
+
+Rate: 50 Hz, the verifier's control rate (the rollout holds each command for 4 physics steps);
+one QP per robot per tick, ~0.7 ms CPU with its assembly (daqp itself ~0.1 ms), so a 5 s clip
+(10 s simulated with the stance blends) costs ~0.6-0.9 s CPU, physics included.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import daqp
+import mujoco
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from s3 import g1_spec
+from s3.g1_model import G1Model, load_g1
+from s3.robot_reference import RobotReference
+
+from s3_verifier.policies.base import Policy, PolicyCommand, RobotState
+
+_LEGS = np.arange(0, 12)
+_UPPER = np.arange(12, 29)
+_INF = 1e20
+
+
+@dataclass
+class WBCConfig:
+    """Gains and weights of the ``wbc`` controller (SI units; accelerations in m/s^2, rad/s^2).
+
+    Attributes:
+        mu: friction coefficient of the linearised cone (the floor has 1.0; margin kept).
+        w_stance: weight of the stance-foot zero-acceleration task (near-constraint).
+        kd_stance: 1/s, damping of residual stance-foot velocity.
+        w_com_xy, w_com_z: weights of the CoM task; kp_com, kd_com its PD gains.
+        com_margin: m, the CoM target is kept this far inside the support box.
+        w_pelvis: weight of pelvis orientation; kp_pelvis, kd_pelvis its gains.
+        w_swing: weight of the swing-foot pose task; kp_swing, kd_swing its gains.
+        w_joint_upper, w_joint_legs: weights of joint tracking (waist + arms, legs).
+        kp_joint, kd_joint: joint-tracking PD gains (rad/s^2 per rad, per rad/s).
+        w_qdd: Tikhonov regulariser on accelerations; w_beta: on contact-force coefficients
+            (per N^2, forces are ~100 N so this is tiny in effect but keeps H positive definite).
+        pd_gain_fraction: fraction of SONIC's kp/kd used for the low-gain PD around the reference.
+        contact_height: m, reference foot within this of its ground counts as contact.
+        contact_speed: m/s, reference foot slower than this counts as contact.
+        touch_margin: m, a simulated sole this close to the floor counts as touching.
+        fallback_gain_fraction: fraction of SONIC's kp/kd of the PD used when the QP fails.
+        fallback_hold_ticks: a failed QP first reuses the last good QP torque (with the
+            low-gain PD) for up to this many ticks in a row, then falls back to the stiff PD.
+        com_lookahead, com_smoothing: s, the horizontal CoM target is the reference's support
+            centre this far in the future, averaged over a window of com_smoothing (the weight
+            shifts ahead of each lift-off).
+        com_from_feet: True: the horizontal CoM target is the actual sole centres weighted by
+            the previewed weight shares of the schedule (robust when the robot lags its
+            reference); False: the previewed reference support centre, shifted by the stance
+            feet's offset from the reference.
+        dcm_gain: horizontal CoM control through the divergent component of motion
+            (xi = c + v/omega of the linear inverted pendulum): the desired centre of pressure is
+            xi + dcm_gain (xi - target), clamped into the support box shrunk by ``cop_margin`` m,
+            and the CoM acceleration is omega^2 (c - CoP). 0 disables it (plain CoM PD).
+        sole_margin_x, sole_margin_y: m, the QP's contact points are the sole corners moved
+            this far inwards (the planned CoP keeps off the edges).
+        liftoff_com_tolerance: m, a foot due to lift stays planted until the CoM and its DCM
+            are within this of the other foot's contact-point box (the sole shrunk by
+            sole_margin_x/y), horizontally.
+        max_pause: s; while a lift-off is held back, the controller's reference clock pauses
+            (the swing then starts from the reference's lift-off, not mid-swing), for at most
+            this long per lift-off; 0 disables pausing.
+        step_gain, max_step_shift, min_step_width: capture stepping; the swing foot target
+            moves sideways by step_gain times the lateral offset of the DCM from the stance
+            sole centre (at most max_step_shift m), and stays at least min_step_width m
+            beside the stance foot.
+        swing_from_dcm: instead, place the swing foot where the reference places it relative
+            to the reference's own DCM, applied to the actual DCM (step_gain times that
+            correction, at most max_step_shift m per axis).
+        landing_depth, landing_speed: m, m/s; a swing foot the schedule says is down but that
+            does not touch yet is sent this far below its reference, at least this fast.
+    """
+
+    mu: float = 0.7
+    w_stance: float = 1000.0
+    kd_stance: float = 20.0
+    w_com_xy: float = 300.0
+    w_com_z: float = 30.0
+    kp_com: float = 100.0
+    kd_com: float = 20.0
+    com_margin: float = 0.02
+    w_pelvis: float = 3.0
+    kp_pelvis: float = 100.0
+    kd_pelvis: float = 20.0
+    w_swing: float = 30.0
+    kp_swing: float = 150.0
+    kd_swing: float = 25.0
+    w_joint_upper: float = 1.0
+    w_joint_legs: float = 0.05
+    kp_joint: float = 150.0
+    kd_joint: float = 25.0
+    w_qdd: float = 1e-4
+    w_beta: float = 1e-6
+    pd_gain_fraction: float = 0.2
+    contact_height: float = 0.03
+    contact_speed: float = 0.4
+    touch_margin: float = 0.01
+    fallback_gain_fraction: float = 1.0
+    fallback_hold_ticks: int = 5
+    com_lookahead: float = 0.3
+    com_smoothing: float = 0.2
+    com_from_feet: bool = True
+    liftoff_com_tolerance: float = 0.0
+    landing_depth: float = 0.03
+    step_gain: float = 0.5
+    max_pause: float = 0.6
+    swing_from_dcm: bool = False
+    max_step_shift: float = 0.12
+    min_step_width: float = 0.16
+    landing_speed: float = 0.2
+    dcm_gain: float = 3.0
+    sole_margin_x: float = 0.02
+    sole_margin_y: float = 0.01
+    cop_margin: float = 0.01
+
+
+@dataclass
+class _RefKinematics:
+    """Per-frame forward kinematics of one reference (world frame)."""
+
+    com: np.ndarray          # (T, 3)
+    foot_pos: np.ndarray     # (T, 2, 3) foot body origin
+    foot_rot: np.ndarray     # (T, 2, 3, 3)
+    foot_vel: np.ndarray     # (T, 2, 3)
+    sole_min: np.ndarray     # (T, 2) lowest sole-corner height
+    contact: np.ndarray      # (T, 2) bool schedule
+    support_mid: np.ndarray  # (T, 2) xy centre of the reference's stance feet
+    anchor: np.ndarray       # (T, 2) xy CoM anchor: support centre averaged over a look-ahead
+    anchor_vel: np.ndarray   # (T, 2) its rate
+    load: np.ndarray         # (T, 2) previewed share of the weight on each foot (sums to 1)
+    com_vel: np.ndarray      # (T, 3) reference CoM velocity
+    ground: float            # reference's ground height
+    qdd: np.ndarray          # (T, 29) joint accelerations
+
+
+@dataclass
+class _Robot:
+    data: mujoco.MjData
+    ref: RobotReference
+    kin: _RefKinematics
+    infeasible: int = 0
+    last_tau: np.ndarray | None = None
+    delay: int = 0       # frames the reference clock is behind the rollout's
+    paused: int = 0      # consecutive frames of the current pause
+    released: list[bool] = field(default_factory=lambda: [False, False])  # lift-off latched
+    failed_in_a_row: int = 0
+
+
+def _sole_corners(model: mujoco.MjModel, geoms: tuple[int, ...]) -> np.ndarray:
+    """(4, 3) sole corners of a foot in its body frame, from the capsules of its collision geoms."""
+    ends, radius = [], 0.0
+    for g in geoms:
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, model.geom_quat[g])
+        axis = rot.reshape(3, 3)[:, 2]
+        half = model.geom_size[g][1] if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE else 0.0
+        ends += [model.geom_pos[g] + axis * half, model.geom_pos[g] - axis * half]
+        radius = max(radius, float(model.geom_size[g][0]))
+    pts = np.array(ends)
+    z = float(pts[:, 2].mean()) - radius
+    x0, x1 = pts[:, 0].min(), pts[:, 0].max()
+    y0, y1 = pts[:, 1].min(), pts[:, 1].max()
+    return np.array([[x0, y0, z], [x0, y1, z], [x1, y0, z], [x1, y1, z]])
+
+
+class WBCPolicy(Policy):
+    """Task-space inverse-dynamics QP tracking controller; see the module docstring."""
+
+    name = "wbc"
+
+    def __init__(self, g1: G1Model | None = None, config: WBCConfig | None = None) -> None:
+        self.g1 = g1 or load_g1()
+        self.config = config or WBCConfig()
+        m = self.g1.model
+        self._corners = [_sole_corners(m, self.g1.foot_geom_ids[s]) for s in (0, 1)]
+        # Contact points of the QP: the corners moved inwards, so the centre of pressure the QP
+        # plans stays strictly inside the real sole (the torque is then held for 20 ms).
+        self._contact_pts = []
+        for c in self._corners:
+            centre = c.mean(axis=0)
+            shrunk = c.copy()
+            for ax, margin in ((0, self.config.sole_margin_x), (1, self.config.sole_margin_y)):
+                half = np.abs(c[:, ax] - centre[ax])
+                shrunk[:, ax] = centre[ax] + np.sign(c[:, ax] - centre[ax]) * np.maximum(half - margin, 0.0)
+            self._contact_pts.append(shrunk)
+        mu = self.config.mu
+        # Friction-pyramid edges (world frame, floor normal +z), (3, 4).
+        self._edges = np.array([[mu, -mu, 0.0, 0.0], [0.0, 0.0, mu, -mu], [1.0, 1.0, 1.0, 1.0]])
+        self._robots: list[_Robot] = []
+        self._tau_max = np.asarray(g1_spec.EFFORT_LIMIT, dtype=float)
+        self._kp_pd = self.config.pd_gain_fraction * np.asarray(g1_spec.KP, dtype=float)
+        self._kd_pd = self.config.pd_gain_fraction * np.asarray(g1_spec.KD, dtype=float)
+        nv = m.nv
+        self._M = np.zeros((nv, nv))
+        self._jp = np.zeros((3, nv))
+        self._jr = np.zeros((3, nv))
+        w = np.zeros(29)
+        w[_LEGS] = self.config.w_joint_legs
+        w[_UPPER] = self.config.w_joint_upper
+        self._w_joint = w
+
+    @property
+    def infeasible_count(self) -> np.ndarray:
+        """(B,) int, ticks per robot whose QP failed and fell back to PD."""
+        return np.array([r.infeasible for r in self._robots], dtype=np.int64)
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, references: list[RobotReference]) -> None:
+        self._robots = [_Robot(data=mujoco.MjData(self.g1.model), ref=r, kin=self._kinematics(r))
+                        for r in references]
+
+    def _kinematics(self, ref: RobotReference) -> _RefKinematics:
+        g1, m, cfg = self.g1, self.g1.model, self.config
+        d = mujoco.MjData(m)
+        t = ref.num_frames
+        com = np.zeros((t, 3))
+        foot_pos = np.zeros((t, 2, 3))
+        foot_rot = np.zeros((t, 2, 3, 3))
+        sole_min = np.zeros((t, 2))
+        corners_xy = np.zeros((t, 2, 2))
+        for k in range(t):
+            d.qpos[0:3] = ref.base_pos[k]
+            d.qpos[3:7] = ref.base_quat[k]
+            d.qpos[g1.qpos_adr] = ref.joint_pos[k]
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            com[k] = d.subtree_com[g1.pelvis_id]
+            for s in (0, 1):
+                b = g1.foot_ids[s]
+                rot = d.xmat[b].reshape(3, 3)
+                foot_pos[k, s] = d.xpos[b]
+                foot_rot[k, s] = rot
+                pts = d.xpos[b] + self._corners[s] @ rot.T
+                sole_min[k, s] = pts[:, 2].min()
+                corners_xy[k, s] = pts[:, :2].mean(axis=0)
+        ground = float(sole_min.min())
+        foot_vel = np.gradient(foot_pos, 1.0 / ref.fps, axis=0) if t > 1 else np.zeros_like(foot_pos)
+        speed = np.linalg.norm(foot_vel, axis=2)
+        contact = (sole_min - ground < cfg.contact_height) & (speed < cfg.contact_speed)
+        mid = np.zeros((t, 2))
+        for k in range(t):
+            c = contact[k]
+            mid[k] = corners_xy[k][c].mean(axis=0) if c.any() else corners_xy[k].mean(axis=0)
+        # CoM anchor: the support centre previewed ``com_lookahead`` s ahead and smoothed over
+        # ``com_smoothing`` s, so the weight shifts onto the next stance foot before the other
+        # one lifts off and reaches that foot's centre during single support.
+        n_look = int(round(cfg.com_lookahead * ref.fps))
+        half = max(0, int(round(0.5 * cfg.com_smoothing * ref.fps)))
+        idx = np.arange(t)
+        anchor = np.zeros((t, 2))
+        share = np.where(contact.any(axis=1, keepdims=True),
+                         contact / np.maximum(contact.sum(axis=1, keepdims=True), 1), 0.5)
+        load = np.zeros((t, 2))
+        for j in range(-half, half + 1):
+            anchor += mid[np.clip(idx + n_look + j, 0, t - 1)]
+            load += share[np.clip(idx + n_look + j, 0, t - 1)]
+        anchor /= 2 * half + 1
+        load /= 2 * half + 1
+        anchor_vel = np.gradient(anchor, 1.0 / ref.fps, axis=0) if t > 1 else np.zeros_like(anchor)
+        qdd = np.gradient(ref.joint_vel, 1.0 / ref.fps, axis=0) if t > 1 else np.zeros_like(ref.joint_vel)
+        return _RefKinematics(com=com, foot_pos=foot_pos, foot_rot=foot_rot, foot_vel=foot_vel,
+                              sole_min=sole_min, contact=contact, support_mid=mid, anchor=anchor,
+                              anchor_vel=anchor_vel, load=load,
+                              com_vel=np.gradient(com, 1.0 / ref.fps, axis=0) if t > 1
+                              else np.zeros_like(com), ground=ground, qdd=qdd)
+
+    # ------------------------------------------------------------------ act
+    def act(self, state: RobotState, frame: np.ndarray) -> PolicyCommand:
+        b = len(self._robots)
+        q_t = np.zeros((b, 29))
+        dq_t = np.zeros((b, 29))
+        kp = np.tile(self._kp_pd, (b, 1))
+        kd = np.tile(self._kd_pd, (b, 1))
+        tau = np.zeros((b, 29))
+        for i, rob in enumerate(self._robots):
+            # The reference clock pauses while a lift-off is held back (see ``max_pause``).
+            k = int(min(max(int(frame[i]) - rob.delay, 0), rob.ref.num_frames - 1))
+            q_ref, dq_ref = rob.ref.joint_pos[k], rob.ref.joint_vel[k]
+            q_t[i], dq_t[i] = q_ref, dq_ref
+            try:
+                tau_qp = self._solve(rob, state, i, k)
+            except (np.linalg.LinAlgError, ValueError, FloatingPointError):
+                tau_qp = None
+            if tau_qp is None:
+                rob.infeasible += 1
+                rob.failed_in_a_row += 1
+                if rob.last_tau is None or rob.failed_in_a_row > self.config.fallback_hold_ticks:
+                    # Safe fallback: stiff PD to the reference (what the 'pd' policy does).
+                    f = self.config.fallback_gain_fraction
+                    kp[i] = f * np.asarray(g1_spec.KP)
+                    kd[i] = f * np.asarray(g1_spec.KD)
+                    continue
+                tau_qp = rob.last_tau      # a brief failure: hold the last QP torque
+            else:
+                rob.failed_in_a_row = 0
+                rob.last_tau = tau_qp
+            pd_now = self._kp_pd * (q_ref - state.q[i]) + self._kd_pd * (dq_ref - state.dq[i])
+            tau[i] = tau_qp - pd_now
+        return PolicyCommand(q_target=q_t, dq_target=dq_t, kp=kp, kd=kd, tau_ff=tau)
+
+    def _solve(self, rob: _Robot, state: RobotState, i: int, k: int) -> np.ndarray | None:
+        g1, m, d, cfg, kin = self.g1, self.g1.model, rob.data, self.config, rob.kin
+        nv = m.nv
+        d.qpos[0:3] = state.base_pos[i]
+        d.qpos[3:7] = state.base_quat[i]
+        d.qpos[g1.qpos_adr] = state.q[i]
+        d.qvel[0:3] = state.base_lin_vel[i]
+        d.qvel[3:6] = state.gyro[i]
+        d.qvel[g1.dof_adr] = state.dq[i]
+        mujoco.mj_fwdPosition(m, d)
+        mujoco.mj_fwdVelocity(m, d)
+        mujoco.mj_fullM(m, d, self._M)
+        M = self._M
+        h = d.qfrc_bias.copy()
+        qvel = d.qvel.copy()
+        jp, jr = self._jp, self._jr
+
+        touching = self._touching(d)
+        stance = [bool(kin.contact[k, s]) and touching[s] for s in (0, 1)]
+        held = False
+        # Lift-off gate: a foot the schedule releases stays planted while the CoM is not yet
+        # over the other (stance) foot, so the robot never lifts a foot it is leaning on.
+        com_xy = d.subtree_com[g1.pelvis_id, :2].copy()
+        jcom_pre = np.zeros((3, nv))
+        mujoco.mj_jacSubtreeCom(m, d, jcom_pre, g1.pelvis_id)
+        omega_pre = np.sqrt(9.81 / max(float(d.subtree_com[g1.pelvis_id, 2]), 0.3))
+        rot_pelvis = d.xmat[g1.pelvis_id].reshape(3, 3)
+        for s in (0, 1):
+            if kin.contact[k, s]:
+                rob.released[s] = False
+        for s in (0, 1):
+            o = 1 - s
+            if not (touching[s] and not stance[s] and kin.contact[k, o]):
+                continue
+            if not stance[o]:   # the other foot is due but has not landed yet: keep this one
+                stance[s] = True
+                continue
+            if rob.released[s]:  # this lift-off already happened (latched)
+                continue
+            body = g1.foot_ids[o]
+            pts = (d.xpos[body] + self._contact_pts[o] @ d.xmat[body].reshape(3, 3).T)[:, :2]
+            lo, hi = pts.min(axis=0), pts.max(axis=0)
+            # Capturable on the other foot: its DCM lies within that foot's CoP region.
+            xi = com_xy + (jcom_pre @ d.qvel)[:2] / omega_pre
+            tol = cfg.liftoff_com_tolerance
+            outside = bool(np.any(xi < lo - tol) or np.any(xi > hi + tol))
+            if outside and rob.paused < cfg.max_pause * rob.ref.fps:
+                stance[s] = True
+                held = True
+            else:
+                rob.released[s] = True
+        if held and cfg.max_pause > 0.0:
+            rob.delay += 1
+            rob.paused += 1
+        else:
+            rob.paused = 0
+
+        hq = np.zeros((nv, nv))
+        gq = np.zeros(nv)
+
+        def add(jac: np.ndarray, acc: np.ndarray, w: np.ndarray | float) -> None:
+            wj = jac * (np.asarray(w)[:, None] if np.ndim(w) else w)
+            hq[:] += wj.T @ jac
+            gq[:] -= wj.T @ acc
+
+        # Feet: stance (zero acceleration) or swing (pose tracking); contact Jacobians.
+        # Reference -> actual horizontal offset: from the stance feet (the pelvis in flight).
+        jc_rows = []
+        support_pts: list[np.ndarray] = []
+        pts_z: list[float] = []
+        shifts = [d.xpos[g1.foot_ids[s], :2] - kin.foot_pos[k, s, :2] for s in (0, 1) if stance[s]]
+        base_shift = (np.mean(shifts, axis=0) if shifts
+                      else state.base_pos[i, :2] - rob.ref.base_pos[k, :2])
+        for s in (0, 1):
+            body = g1.foot_ids[s]
+            mujoco.mj_jacBody(m, d, jp, jr, body)
+            jf = np.vstack([jp, jr])
+            vf = jf @ qvel
+            if stance[s]:
+                add(jf, -cfg.kd_stance * vf, cfg.w_stance)
+                rot = d.xmat[body].reshape(3, 3)
+                for c in self._contact_pts[s]:
+                    p = d.xpos[body] + rot @ c
+                    mujoco.mj_jac(m, d, jp, jr, p, body)
+                    jc_rows.append(jp.copy())
+                    support_pts.append(p[:2])
+                    pts_z.append(p[2])
+            else:
+                p_des = kin.foot_pos[k, s].copy()
+                p_des[:2] += base_shift
+                p_des[2] += -kin.ground
+                o = 1 - s
+                if stance[o] and cfg.step_gain > 0.0:
+                    # Capture step: move the swing foot sideways by the lateral offset of the
+                    # DCM from the stance sole centre, and never closer than min_step_width.
+                    ob = g1.foot_ids[o]
+                    centre = (d.xpos[ob] + d.xmat[ob].reshape(3, 3) @ self._corners[o].mean(axis=0))[:2]
+                    lat = rot_pelvis[:2, 1] / max(np.linalg.norm(rot_pelvis[:2, 1]), 1e-6)
+                    xi = com_xy + (jcom_pre @ qvel)[:2] / omega_pre
+                    if cfg.swing_from_dcm:
+                        # Place the foot where the reference places it relative to its own DCM.
+                        z_ref = max(float(kin.com[k, 2] - kin.ground), 0.3)
+                        xi_ref = kin.com[k, :2] + kin.com_vel[k, :2] / np.sqrt(9.81 / z_ref)
+                        target = kin.foot_pos[k, s, :2] - xi_ref + xi
+                        corr = np.clip(target - p_des[:2], -cfg.max_step_shift, cfg.max_step_shift)
+                        p_des[:2] += cfg.step_gain * corr
+                    else:
+                        shift = float(np.clip(cfg.step_gain * (xi - centre) @ lat,
+                                              -cfg.max_step_shift, cfg.max_step_shift))
+                        p_des[:2] += shift * lat
+                    side = 1.0 if s == 0 else -1.0   # left foot lies on +lat of the right one
+                    width = (p_des[:2] - d.xpos[ob, :2]) @ lat * side
+                    if width < cfg.min_step_width:
+                        p_des[:2] += (cfg.min_step_width - width) * side * lat
+                v_des = kin.foot_vel[k, s].copy()
+                if kin.contact[k, s] and not touching[s]:
+                    # Due to land but not down yet: reach for the floor.
+                    p_des[2] -= cfg.landing_depth
+                    v_des[2] = min(v_des[2], -cfg.landing_speed)
+                rot = d.xmat[body].reshape(3, 3)
+                e_rot = Rotation.from_matrix(kin.foot_rot[k, s] @ rot.T).as_rotvec()
+                acc = np.concatenate([cfg.kp_swing * (p_des - d.xpos[body]) + cfg.kd_swing * (v_des - vf[:3]),
+                                      cfg.kp_swing * e_rot - cfg.kd_swing * vf[3:]])
+                add(jf, acc, cfg.w_swing)
+
+        # Centre of mass.
+        jcom = np.zeros((3, nv))
+        mujoco.mj_jacSubtreeCom(m, d, jcom, g1.pelvis_id)
+        com = d.subtree_com[g1.pelvis_id].copy()
+        vcom = jcom @ qvel
+        com_des = kin.com[k].copy()
+        com_des[2] -= kin.ground
+        if support_pts:
+            pts = np.array(support_pts)
+            if cfg.com_from_feet:
+                # The previewed weight shares applied to the actual sole centres.
+                centres = [(d.xpos[g1.foot_ids[f]] + d.xmat[g1.foot_ids[f]].reshape(3, 3)
+                            @ self._corners[f].mean(axis=0))[:2] for f in (0, 1)]
+                com_des[:2] = kin.load[k, 0] * centres[0] + kin.load[k, 1] * centres[1]
+            else:
+                com_des[:2] = kin.anchor[k] + base_shift
+            lo, hi = pts.min(axis=0) + cfg.com_margin, pts.max(axis=0) - cfg.com_margin
+            com_des[:2] = np.clip(com_des[:2], np.minimum(lo, hi), np.maximum(lo, hi))
+        else:
+            com_des[:2] = kin.com[k, :2] + base_shift
+        acc_com = cfg.kp_com * (com_des - com) - cfg.kd_com * vcom
+        if support_pts and cfg.dcm_gain > 0.0:
+            # Horizontal: divergent-component-of-motion control (LIPM). xi = c + v / omega; the
+            # CoP that drives xi to its target, clamped into the support box, sets c_ddot.
+            omega = np.sqrt(9.81 / max(com[2] - float(np.min(pts_z)), 0.3))
+            xi = com[:2] + vcom[:2] / omega
+            cop = xi + cfg.dcm_gain * (xi - com_des[:2])
+            if not cfg.com_from_feet:
+                cop -= kin.anchor_vel[k] / omega
+            lo, hi = pts.min(axis=0) + cfg.cop_margin, pts.max(axis=0) - cfg.cop_margin
+            cop = np.clip(cop, np.minimum(lo, hi), np.maximum(lo, hi))
+            acc_com[:2] = omega ** 2 * (com[:2] - cop)
+        add(jcom, acc_com, np.array([cfg.w_com_xy, cfg.w_com_xy, cfg.w_com_z]))
+
+        # Pelvis orientation.
+        mujoco.mj_jacBody(m, d, jp, jr, g1.pelvis_id)
+        rot_p = d.xmat[g1.pelvis_id].reshape(3, 3)
+        rot_des = Rotation.from_quat(rob.ref.base_quat[k], scalar_first=True).as_matrix()
+        e_p = Rotation.from_matrix(rot_des @ rot_p.T).as_rotvec()
+        add(jr.copy(), cfg.kp_pelvis * e_p - cfg.kd_pelvis * (jr @ qvel), cfg.w_pelvis)
+
+        # Joint tracking (actuated coordinates).
+        q_ref, dq_ref = rob.ref.joint_pos[k], rob.ref.joint_vel[k]
+        acc_j = (cfg.kp_joint * (q_ref - state.q[i]) + cfg.kd_joint * (dq_ref - state.dq[i])
+                 + kin.qdd[k])
+        adr = g1.dof_adr
+        hq[adr, adr] += self._w_joint
+        gq[adr] -= self._w_joint * acc_j
+        hq[np.arange(nv), np.arange(nv)] += cfg.w_qdd
+
+        # Contact forces: f = G beta per corner, (3 nc, 4 nc).
+        nc = len(jc_rows)
+        nb = 4 * nc
+        if nc:
+            jc = np.vstack(jc_rows)                             # (3 nc, nv)
+            gblk = np.kron(np.eye(nc), self._edges)             # (3 nc, 4 nc)
+            jtg = jc.T @ gblk                                   # (nv, nb)
+        else:
+            jtg = np.zeros((nv, 0))
+        nx = nb + nv
+        H = np.zeros((nx, nx))
+        f = np.zeros(nx)
+        H[:nb, :nb] = cfg.w_beta * np.eye(nb)
+        H[nb:, nb:] = hq
+        f[nb:] = gq
+        # Rows of M qdd - Jc^T G beta = -h:  floating base (equality) and actuated (bounds).
+        dyn = np.hstack([-jtg, M])                              # (nv, nx)
+        base_rows = np.arange(6)
+        act_rows = adr
+        A = np.vstack([dyn[base_rows], dyn[act_rows]])
+        bu = np.concatenate([np.full(nb, _INF), -h[base_rows], self._tau_max - h[act_rows]])
+        bl = np.concatenate([np.zeros(nb), -h[base_rows], -self._tau_max - h[act_rows]])
+        sense = np.concatenate([np.zeros(nb, dtype=np.int32), np.full(6, 5, dtype=np.int32),
+                                np.zeros(29, dtype=np.int32)])
+        x, _, exitflag, _ = daqp.solve(np.ascontiguousarray(H), f, np.ascontiguousarray(A),
+                                        bu, bl, sense)
+        if exitflag < 1 or not np.all(np.isfinite(x)):
+            return None
+        qdd = x[nb:]
+        tau_full = M @ qdd + h - jtg @ x[:nb]
+        self._debug = {"acc_com_des": acc_com, "acc_com": jcom @ qdd, "com": com, "com_des": com_des,
+                       "forces": (gblk @ x[:nb]).reshape(-1, 3) if nb else np.zeros((0, 3)),
+                       "tau": tau_full[act_rows], "stance": stance, "vcom": vcom}
+        return np.clip(tau_full[act_rows], -self._tau_max, self._tau_max)
+
+    def _touching(self, d: mujoco.MjData) -> list[bool]:
+        g1 = self.g1
+        touch = list(g1.feet_in_contact(d))
+        for s in (0, 1):
+            if not touch[s]:
+                body = g1.foot_ids[s]
+                rot = d.xmat[body].reshape(3, 3)
+                z = (d.xpos[body] + self._corners[s] @ rot.T)[:, 2]
+                touch[s] = bool(z.min() < self.config.touch_margin)
+        return touch
