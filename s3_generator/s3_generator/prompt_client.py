@@ -123,11 +123,25 @@ def main(args: list[str] | None = None) -> int:
     print(f"{READY_MARKER} prompt", flush=True)
     deadline = time.monotonic() + node.timeout
     try:
-        while node.pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+        # Topics are volatile: a stage whose publisher is not matched yet would drop what it
+        # sends, so wait for every stage this client listens to, then let discovery settle.
+        needed = ["/s3/candidates"] + (["/s3/references"] if node.refs_per_candidate else []) + (
+            ["/s3/outcomes"] if node.wait_outcomes else [])
+
+        def ready() -> bool:
+            return node.pub.get_subscription_count() > 0 and all(
+                node.count_publishers(topic) > 0 for topic in needed)
+
+        while not ready() and time.monotonic() < deadline:
             rclpy.spin_once(node, timeout_sec=0.05)
-        if node.pub.get_subscription_count() == 0:
-            print("no generator is subscribed to /s3/prompt", flush=True)
+        if not ready():
+            missing = [t for t in needed if node.count_publishers(t) == 0]
+            print(f"the pipeline is not up: no subscriber on /s3/prompt or no publisher on "
+                  f"{', '.join(missing) or '/s3/prompt'}", flush=True)
             return 1
+        settle = time.monotonic() + 1.0
+        while time.monotonic() < settle:
+            rclpy.spin_once(node, timeout_sec=0.05)
         node.send()
         print(f"sent request {node.request_id}: {node.text!r}, N = {node.n}", flush=True)
         while not node.done() and time.monotonic() < deadline:

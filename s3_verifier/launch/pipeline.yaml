@@ -21,9 +21,9 @@ nodes:
     package: s3_generator
     executable: prompt
     parameters:
-      text: "a person walks forward and waves with the right hand"
+      text: "a person waves with the right hand then squats"
       num_candidates: 8
       references_per_candidate: 2
       wait_outcomes: true
       out_dir: out/demo/candidates
-      timeout: 180.0
+      timeout: 300.0
