@@ -38,7 +38,8 @@ class Verdict:
 
     tracking_error: rad, mean |q_sim - q_ref| over the 29 joints and the clip frames. The paper
         writes an L1 norm over joints averaged over time, but its reported values (0.13 to 0.18
-        rad) are those of the per-joint mean, so the mean it is.
+        rad) are those of the per-joint mean, so the mean it is. A rollout that fell before the
+        clip began is measured over the frames that ran (its gate is REJECT anyway).
     start_deviation: rad, L2 norm over the 29 joints of the reference's first clip frame minus
         the default stance. The paper does not name the norm; L2 is the usual distance between
         poses and is what makes its map's average first-frame deviation (0.69 rad) plausible.
