@@ -17,10 +17,9 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from unitree_hg.msg import LowCmd, LowState
 
 from s3 import g1_spec
-from s3.errors import S3Error
 from s3.g1_model import G1ModelConfig, load_g1
-from s3.launcher import READY_MARKER
 
+from s3_ros.node_runner import run_node
 from s3_bridge_g1.lowlevel_msgs import lowcmd_expected_crc, lowcmd_to_commands, state_to_lowstate
 from s3_bridge_g1.sim_g1 import SimulatedG1
 
@@ -67,23 +66,7 @@ class SimG1Node(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    try:
-        node = SimG1Node()
-    except S3Error as exc:
-        print(f"sim_g1: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 1
-    print(f"{READY_MARKER} sim_g1", flush=True)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
-
+    return run_node(SimG1Node, "sim_g1", args)
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -21,18 +21,15 @@ import uuid
 import numpy as np
 import rclpy
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from s3_msgs.msg import MotionCandidate, PromptRequest, RequestStatus
 
 from s3.humanml3d import MotionClip
-from s3.launcher import READY_MARKER
 
+from s3_ros.node_runner import RELIABLE, run_node
 from s3_generator.backends import make_backend
 from s3_generator.backends.base import GenerationError, GeneratorBackend
 from s3_generator.requests import GeneratorLimits, check_request
 
-RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
-                      history=HistoryPolicy.KEEP_LAST)
 
 
 class GeneratorNode(Node):
@@ -125,19 +122,7 @@ def from_message(msg: MotionCandidate) -> MotionClip:
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = GeneratorNode()
-    print(f"{READY_MARKER} generator", flush=True)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        node.stop()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
-
+    return run_node(GeneratorNode, "generator", args)
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -27,7 +27,8 @@ from s3_msgs.msg import (MotionCandidate, Option, PromptRequest, RequestStatus, 
 
 from s3.launcher import READY_MARKER
 
-from s3_generator.generator_node import RELIABLE, from_message
+from s3_generator.generator_node import from_message
+from s3_ros.node_runner import RELIABLE
 
 
 class PromptClient(Node):

@@ -27,10 +27,10 @@ from s3_msgs.msg import RobotReference as RobotReferenceMsg
 from s3 import g1_spec
 from s3.errors import S3Error
 from s3.g1_model import G1ModelConfig, load_g1
-from s3.launcher import READY_MARKER
 from s3.robot_reference import RobotReference
 
-from s3_generator.generator_node import RELIABLE, from_message
+from s3_ros.node_runner import RELIABLE, run_node
+from s3_generator.generator_node import from_message
 from s3_retarget.base import RetargetError, Retargeter
 from s3_retarget.registry import RETARGETERS, make_retargeter
 
@@ -128,24 +128,7 @@ def from_reference_message(msg: RobotReferenceMsg) -> RobotReference:
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    try:
-        node = RetargetNode()
-    except S3Error as exc:
-        print(f"retargeter: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 1
-    print(f"{READY_MARKER} retargeter", flush=True)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        node.stop()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
-
+    return run_node(RetargetNode, "retargeter", args)
 
 if __name__ == "__main__":
     sys.exit(main())

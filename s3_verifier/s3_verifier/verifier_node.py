@@ -30,9 +30,8 @@ from s3_msgs.msg import RobotReference as RobotReferenceMsg
 
 from s3.errors import S3Error
 from s3.g1_model import G1ModelConfig, load_g1
-from s3.launcher import READY_MARKER
 
-from s3_generator.generator_node import RELIABLE
+from s3_ros.node_runner import RELIABLE, run_node
 from s3_retarget.retarget_node import from_reference_message
 from s3_verifier.policies.registry import make_policy
 from s3_verifier.rollout import RolloutResult, rollout_batch
@@ -177,24 +176,7 @@ class VerifierNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    try:
-        node = VerifierNode()
-    except S3Error as exc:
-        print(f"verifier: {exc}", file=sys.stderr, flush=True)
-        rclpy.try_shutdown()
-        return 1
-    print(f"{READY_MARKER} verifier", flush=True)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        node.stop()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
-
+    return run_node(VerifierNode, "verifier", args)
 
 if __name__ == "__main__":
     sys.exit(main())

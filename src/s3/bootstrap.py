@@ -32,7 +32,7 @@ CACHE = ROOT / ".cache"
 REQUIREMENTS = ROOT / "requirements.txt"
 
 # Colcon packages of the workspace, in the folders colcon is pointed at.
-COLCON_PACKAGES = ("s3_msgs", "unitree_hg", "s3_generator", "s3_retarget", "s3_verifier",
+COLCON_PACKAGES = ("s3_msgs", "unitree_hg", "s3_ros", "s3_generator", "s3_retarget", "s3_verifier",
                    "s3_selector", "s3_bridge_g1")
 
 COMMANDS: dict[str, str] = {

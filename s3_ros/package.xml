@@ -1,0 +1,15 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>s3_ros</name>
+  <version>0.1.0</version>
+  <description>ROS plumbing the S3 nodes share: QoS profiles and the node entry-point runner.</description>
+  <maintainer email="s3-dev@example.com">S3 developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,41 @@
+"""QoS profiles of the S3 pipeline topics and the ``main`` every S3 node uses."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from s3.errors import S3Error
+from s3.launcher import READY_MARKER
+
+RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
+                      history=HistoryPolicy.KEEP_LAST)
+"""Pipeline topics (prompts, candidates, references, outcomes, status): nothing may be lost."""
+
+
+def run_node(factory: Callable[[], Node], name: str, args: list[str] | None = None) -> int:
+    """Init rclpy, build the node (an S3Error there exits 1 with its message), print the ready
+    line the launcher waits for, spin until Ctrl-C or shutdown, then stop and clean up."""
+    rclpy.init(args=args)
+    try:
+        node = factory()
+    except S3Error as exc:
+        print(f"{name}: {exc}", file=sys.stderr, flush=True)
+        rclpy.try_shutdown()
+        return 1
+    print(f"{READY_MARKER} {name}", flush=True)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        stop = getattr(node, "stop", None)
+        if callable(stop):
+            stop()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
