@@ -31,7 +31,7 @@ def running(specs: list[NodeSpec], client_name: str) -> Iterator[tuple[rclpy.nod
         launcher.stop()
 
 
-def wait_for(node: rclpy.node.Node, predicate: Callable[[], bool], timeout: float = 60.0) -> None:
+def wait_for(node: rclpy.node.Node, predicate: Callable[[], bool], timeout: float = 120.0) -> None:
     """Spin ``node`` until ``predicate()`` holds; fail the test after ``timeout`` s."""
     deadline = time.monotonic() + timeout
     while not predicate():

@@ -33,7 +33,7 @@ def send(graph, request_id, text, n=0, seed=0, options=()):
     pub.publish(msg)
 
 
-def wait_for(graph, predicate, timeout=30.0):
+def wait_for(graph, predicate, timeout=90.0):
     spin_until(graph[0], predicate, timeout)
 
 

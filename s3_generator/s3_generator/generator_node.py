@@ -25,7 +25,7 @@ from s3_msgs.msg import MotionCandidate, PromptRequest, RequestStatus
 
 from s3.humanml3d import MotionClip
 
-from s3_ros.node_runner import RELIABLE, run_node
+from s3_ros.node_runner import RELIABLE, publish_status, run_node
 from s3_generator.backends import make_backend
 from s3_generator.backends.base import GenerationError, GeneratorBackend
 from s3_generator.requests import GeneratorLimits, check_request
@@ -93,10 +93,7 @@ class GeneratorNode(Node):
 
     def status(self, request_id: str, state: int, message: str, candidate: int = -1,
                progress: float = 0.0) -> None:
-        msg = RequestStatus(request_id=request_id, state=state, node=self.get_name(),
-                            candidate_index=candidate, message=message, progress=float(progress))
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.status_pub.publish(msg)
+        publish_status(self, self.status_pub, request_id, state, message, candidate, progress)
 
     def stop(self) -> None:
         self.jobs.put(None)

@@ -29,7 +29,7 @@ from s3.errors import S3Error
 from s3.g1_model import G1ModelConfig, load_g1
 from s3.robot_reference import RobotReference
 
-from s3_ros.node_runner import RELIABLE, run_node
+from s3_ros.node_runner import RELIABLE, publish_status, run_node
 from s3_generator.generator_node import from_message
 from s3_retarget.base import RetargetError, Retargeter
 from s3_retarget.registry import RETARGETERS, make_retargeter
@@ -88,10 +88,8 @@ class RetargetNode(Node):
                     f"{name}: {ref.num_frames} frames in {out.compute_time:.2f} s CPU")
 
     def status(self, cand: MotionCandidate, state: int, message: str) -> None:
-        msg = RequestStatus(request_id=cand.request_id, state=state, node=self.get_name(),
-                            candidate_index=int(cand.candidate_index), message=message[:500])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.status_pub.publish(msg)
+        publish_status(self, self.status_pub, cand.request_id, state, message,
+                       cand.candidate_index)
 
     def stop(self) -> None:
         self.jobs.put(None)

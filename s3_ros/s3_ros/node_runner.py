@@ -39,3 +39,14 @@ def run_node(factory: Callable[[], Node], name: str, args: list[str] | None = No
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def publish_status(node: Node, publisher, request_id: str, state: int, message: str,
+                   candidate: int = -1, progress: float = 0.0) -> None:
+    """Publish an s3_msgs/RequestStatus from ``node`` (message cut to 500 characters)."""
+    from s3_msgs.msg import RequestStatus
+    msg = RequestStatus(request_id=request_id, state=state, node=node.get_name(),
+                        candidate_index=int(candidate), message=message[:500],
+                        progress=float(progress))
+    msg.header.stamp = node.get_clock().now().to_msg()
+    publisher.publish(msg)

@@ -31,7 +31,7 @@ from s3_msgs.msg import RobotReference as RobotReferenceMsg
 from s3.errors import S3Error
 from s3.g1_model import G1ModelConfig, load_g1
 
-from s3_ros.node_runner import RELIABLE, run_node
+from s3_ros.node_runner import RELIABLE, publish_status, run_node
 from s3_retarget.retarget_node import from_reference_message
 from s3_verifier.policies.registry import make_policy
 from s3_verifier.rollout import RolloutResult, rollout_batch
@@ -166,10 +166,8 @@ class VerifierNode(Node):
         self.status(ref, RequestStatus.CANDIDATE_FAILED, reason)
 
     def status(self, ref: RobotReferenceMsg, state: int, message: str) -> None:
-        msg = RequestStatus(request_id=ref.request_id, state=state, node=self.get_name(),
-                            candidate_index=int(ref.candidate_index), message=message[:500])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.status_pub.publish(msg)
+        publish_status(self, self.status_pub, ref.request_id, state, message,
+                       ref.candidate_index)
 
     def stop(self) -> None:
         self.jobs.put(None)
