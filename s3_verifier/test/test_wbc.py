@@ -1,7 +1,8 @@
 """The ``wbc`` whole-body controller: behaviour that must never regress (with margins).
 
-Standing still, arm motions and a deep squat stay upright and tracked; a reference the
-controller cannot follow ends in a clean outcome; a failing QP falls back and is counted.
+Standing still, arm motions, a deep squat and forward walking (0.3 and 0.5 m/s) stay upright and
+tracked; a reference the controller cannot follow ends in a clean outcome; a failing QP falls
+back and is counted.
 Benchmark figures (wbc vs pd on the full suite) come from ``./s3 bench wbc``.
 """
 
@@ -162,3 +163,47 @@ def test_failed_qp_falls_back_to_pd_and_is_counted(g1, monkeypatch):
     assert ticks - 1 <= int(policy.infeasible_count[0]) <= ticks
     assert np.isfinite(res.achieved_q).all()
     assert res.verdict.fallen or res.verdict.upright   # an outcome, not an exception
+
+
+def _walk_at(g1, speed, seconds=5.0):
+    """The procedural 12-step forward walk, resampled to a mean pelvis speed of ``speed`` m/s."""
+    from scipy.spatial.transform import Slerp
+
+    from s3_generator.backends import make_backend
+    from s3_retarget.direction_matching import DirectionMatchingRetargeter
+
+    ref = DirectionMatchingRetargeter(g1).retarget(
+        make_backend("procedural").generate("a person walks forward 12 steps", 0))
+    rate = speed / max(np.linalg.norm(ref.base_pos[-1, :2] - ref.base_pos[0, :2]) / ref.duration, 1e-6)
+    src = np.arange(ref.num_frames) / ref.fps
+    n = int(min(seconds, ref.duration / rate) * ref.fps)
+    t = np.minimum(np.arange(n) / ref.fps * rate, src[-1])
+    q = np.stack([np.interp(t, src, ref.joint_pos[:, j]) for j in range(29)], axis=1)
+    pos = np.stack([np.interp(t, src, ref.base_pos[:, j]) for j in range(3)], axis=1)
+    quat = Slerp(src, Rotation.from_quat(ref.base_quat, scalar_first=True))(t).as_quat(scalar_first=True)
+    return RobotReference(joint_pos=q, joint_vel=joint_velocities(q, ref.fps), base_pos=pos,
+                          base_quat=quat, fps=ref.fps, retargeter=ref.retargeter)
+
+
+def test_walks_forward_upright(g1):
+    speeds = (0.3, 0.5)
+    policy = WBCPolicy(g1)
+    results = rollout_batch(g1, policy, [_walk_at(g1, s) for s in speeds])
+    for speed, res in zip(speeds, results):
+        v = res.verdict
+        assert v.upright and v.tracked, speed
+        assert v.min_pelvis_height > 0.60, speed      # measured ~0.70 m
+        travel = np.linalg.norm(res.achieved_base_pos[-1, :2] - res.achieved_base_pos[0, :2])
+        assert travel > 0.6, speed                    # measured ~0.95 m (0.3) and ~1.35 m (0.5)
+    assert (policy.infeasible_count == 0).all()
+
+
+def test_cop_projection_onto_sole_polygon():
+    sq = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0], [0.5, 0.5]])
+    np.testing.assert_allclose(wbc_module._into_hull(np.array([0.3, 0.6]), sq, 0.0), [0.3, 0.6])
+    np.testing.assert_allclose(wbc_module._into_hull(np.array([2.0, 0.5]), sq, 0.0), [1.0, 0.5])
+    # A yawed sole: a point inside its world box but outside the sole lands on the sole's edge.
+    c, s = np.cos(np.pi / 4), np.sin(np.pi / 4)
+    sole = np.array([[-0.1, -0.02], [0.1, -0.02], [0.1, 0.02], [-0.1, 0.02]]) @ np.array([[c, s], [-s, c]])
+    p = wbc_module._into_hull(np.array([0.06, -0.06]), sole, 0.0)
+    assert abs(p @ np.array([-s, c])) <= 0.02 + 1e-9      # within the sole's half width

@@ -39,12 +39,18 @@ which is accurate at the speeds the verifier cares about):
   legs weakly (their motion is set by the feet, CoM and pelvis tasks; the leg term is a
   posture regulariser).
 
+Forward capture stepping: the swing foot's forward placement (along the heading) follows the
+DCM predicted at its touchdown (LIPM about the stance sole), so a robot that walks slower than
+its reference takes shorter steps instead of over-reaching and falling backwards; in single
+support the CoP is projected onto the stance sole polygon (``cop_hull_single``).
+
 Contacts: a foot-contact schedule is derived once, at ``reset``, from the reference (forward
 kinematics of every reference frame: a foot is in contact where its lowest sole point is within
 ``contact_height`` of the reference's ground and it moves slower than ``contact_speed``); in the
 simulation a foot is a stance foot when the schedule says so AND it actually touches (or is
 within ``touch_margin`` of) the floor. Lift-off gate: a foot the schedule releases stays planted
-while the other foot has not landed, or while the DCM is not yet inside the other foot's sole;
+while the other foot has not landed, or while the DCM is not yet well inside the other foot's
+sole (``liftoff_margin_x``; meanwhile the DCM is driven to that region, ``held_to_next_foot``);
 meanwhile the controller's reference clock pauses (at most ``max_pause`` s per lift-off), so the
 swing starts where the reference's does.
 
@@ -113,11 +119,24 @@ class WBCConfig:
             (xi = c + v/omega of the linear inverted pendulum): the desired centre of pressure is
             xi + dcm_gain (xi - target), clamped into the support box shrunk by ``cop_margin`` m,
             and the CoM acceleration is omega^2 (c - CoP). 0 disables it (plain CoM PD).
+        cop_hull_single, cop_hull_margin: in single support the desired CoP is projected onto
+            the stance sole's contact-point polygon (its vertices pulled cop_hull_margin m
+            towards its centre) instead of being clamped into the polygon's world-axis box,
+            which for a yawed or stepping foot contains points no contact force can produce;
+            in double support the world box (shrunk by cop_margin) is kept.
         sole_margin_x, sole_margin_y: m, the QP's contact points are the sole corners moved
             this far inwards (the planned CoP keeps off the edges).
         liftoff_com_tolerance: m, a foot due to lift stays planted until the CoM and its DCM
             are within this of the other foot's contact-point box (the sole shrunk by
-            sole_margin_x/y), horizontally.
+            sole_margin_x/y, and along the foot by liftoff_margin_x), horizontally.
+        liftoff_margin_x: m, the lift-off gate's region on the other foot is its contact-point
+            box shortened this much at the heel and at the toe: the DCM must be well onto the
+            next stance foot, not on its heel, before the rear foot lifts. (A DCM that starts
+            single support on the heel has no CoP behind it to drive it forward and the robot
+            stalls and falls backwards; this was why forward walking fell.)
+        held_to_next_foot: while a lift-off is held back, the horizontal CoM/DCM target is the
+            centre of that gate region (rather than the previewed weight shares), so the DCM
+            is driven to exactly where the gate releases the step.
         max_pause: s; while a lift-off is held back, the controller's reference clock pauses
             (the swing then starts from the reference's lift-off, not mid-swing), for at most
             this long per lift-off; 0 disables pausing.
@@ -125,6 +144,16 @@ class WBCConfig:
             moves sideways by step_gain times the lateral offset of the DCM from the stance
             sole centre (at most max_step_shift m), and stays at least min_step_width m
             beside the stance foot.
+        step_gain_x, dcm_step_offset, max_step_shift_x, max_step_time: forward capture
+            stepping (along the pelvis heading): the DCM at the swing foot's scheduled
+            touchdown is predicted with the LIPM about the stance sole centre,
+            xi_td = p + (xi - p) exp(omega T), T the time to the reference's touchdown (at most
+            max_step_time s); the swing sole centre moves by step_gain_x times
+            (xi_td - dcm_step_offset - reference sole centre) along the heading, at most
+            max_step_shift_x m: a robot whose DCM lags the reference takes a shorter step, one
+            whose DCM runs ahead a longer one (dcm_step_offset m: the DCM stays that far ahead
+            of the new foot at touchdown, as in steady LIPM walking). Active together with the
+            lateral capture step (step_gain > 0).
         swing_from_dcm: instead, place the swing foot where the reference places it relative
             to the reference's own DCM, applied to the actual DCM (step_gain times that
             correction, at most max_step_shift m per axis).
@@ -162,17 +191,25 @@ class WBCConfig:
     com_smoothing: float = 0.2
     com_from_feet: bool = True
     liftoff_com_tolerance: float = 0.0
+    liftoff_margin_x: float = 0.035
+    held_to_next_foot: bool = True
     landing_depth: float = 0.03
-    step_gain: float = 0.5
+    step_gain: float = 0.8
     max_pause: float = 0.6
     swing_from_dcm: bool = False
-    max_step_shift: float = 0.12
+    max_step_shift: float = 0.2
     min_step_width: float = 0.16
     landing_speed: float = 0.2
+    step_gain_x: float = 0.5
+    dcm_step_offset: float = 0.03
+    max_step_shift_x: float = 0.15
+    max_step_time: float = 0.6
     dcm_gain: float = 3.0
     sole_margin_x: float = 0.02
     sole_margin_y: float = 0.01
     cop_margin: float = 0.01
+    cop_hull_single: bool = True
+    cop_hull_margin: float = 0.01
 
 
 @dataclass
@@ -205,6 +242,44 @@ class _Robot:
     paused: int = 0      # consecutive frames of the current pause
     released: list[bool] = field(default_factory=lambda: [False, False])  # lift-off latched
     failed_in_a_row: int = 0
+
+
+def _hull(pts: np.ndarray) -> np.ndarray:
+    """Counter-clockwise convex hull (monotone chain) of (n, 2) points."""
+    p = sorted(map(tuple, pts))
+    if len(p) < 3:
+        return np.array(p)
+
+    def half(seq):
+        out: list[tuple] = []
+        for q in seq:
+            while len(out) >= 2 and ((out[-1][0] - out[-2][0]) * (q[1] - out[-2][1])
+                                     - (out[-1][1] - out[-2][1]) * (q[0] - out[-2][0])) <= 1e-12:
+                out.pop()
+            out.append(q)
+        return out[:-1]
+
+    return np.array(half(p) + half(p[::-1]))
+
+
+def _into_hull(x: np.ndarray, pts: np.ndarray, margin: float) -> np.ndarray:
+    """``x`` moved to the nearest point of the convex hull of ``pts`` shrunk by ``margin``
+    (vertices pulled that far towards the centroid), unchanged when it lies inside."""
+    h = _hull(pts)
+    if len(h) < 3:
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        return np.clip(x, lo, hi)
+    c = h.mean(axis=0)
+    r = h - c
+    n = np.linalg.norm(r, axis=1, keepdims=True)
+    h = c + r * np.maximum(n - margin, 0.0) / np.maximum(n, 1e-9)
+    e = np.roll(h, -1, axis=0) - h
+    cross = e[:, 0] * (x[1] - h[:, 1]) - e[:, 1] * (x[0] - h[:, 0])
+    if np.all(cross >= 0.0):
+        return x
+    t = np.clip(np.einsum("ij,ij->i", x - h, e) / np.maximum(np.einsum("ij,ij->i", e, e), 1e-12), 0.0, 1.0)
+    proj = h + t[:, None] * e
+    return proj[np.argmin(np.linalg.norm(proj - x, axis=1))]
 
 
 def _sole_corners(model: mujoco.MjModel, geoms: tuple[int, ...]) -> np.ndarray:
@@ -244,6 +319,16 @@ class WBCPolicy(Policy):
                 half = np.abs(c[:, ax] - centre[ax])
                 shrunk[:, ax] = centre[ax] + np.sign(c[:, ax] - centre[ax]) * np.maximum(half - margin, 0.0)
             self._contact_pts.append(shrunk)
+        # Lift-off gate region: the contact points pulled a further liftoff_margin_x towards the
+        # sole centre along the foot (the DCM must be well onto the next foot, not on its heel).
+        self._gate_pts = []
+        for c in self._contact_pts:
+            centre = c.mean(axis=0)
+            g = c.copy()
+            half = np.abs(c[:, 0] - centre[0])
+            g[:, 0] = (centre[0] + np.sign(c[:, 0] - centre[0])
+                       * np.maximum(half - self.config.liftoff_margin_x, 0.0))
+            self._gate_pts.append(g)
         mu = self.config.mu
         # Friction-pyramid edges (world frame, floor normal +z), (3, 4).
         self._edges = np.array([[mu, -mu, 0.0, 0.0], [0.0, 0.0, mu, -mu], [1.0, 1.0, 1.0, 1.0]])
@@ -379,6 +464,7 @@ class WBCPolicy(Policy):
         touching = self._touching(d)
         stance = [bool(kin.contact[k, s]) and touching[s] for s in (0, 1)]
         held = False
+        held_target = None   # while a lift-off is held: centre of the other foot's gate region
         # Lift-off gate: a foot the schedule releases stays planted while the CoM is not yet
         # over the other (stance) foot, so the robot never lifts a foot it is leaning on.
         com_xy = d.subtree_com[g1.pelvis_id, :2].copy()
@@ -399,7 +485,7 @@ class WBCPolicy(Policy):
             if rob.released[s]:  # this lift-off already happened (latched)
                 continue
             body = g1.foot_ids[o]
-            pts = (d.xpos[body] + self._contact_pts[o] @ d.xmat[body].reshape(3, 3).T)[:, :2]
+            pts = (d.xpos[body] + self._gate_pts[o] @ d.xmat[body].reshape(3, 3).T)[:, :2]
             lo, hi = pts.min(axis=0), pts.max(axis=0)
             # Capturable on the other foot: its DCM lies within that foot's CoP region.
             xi = com_xy + (jcom_pre @ d.qvel)[:2] / omega_pre
@@ -408,6 +494,7 @@ class WBCPolicy(Policy):
             if outside and rob.paused < cfg.max_pause * rob.ref.fps:
                 stance[s] = True
                 held = True
+                held_target = 0.5 * (lo + hi)
             else:
                 rob.released[s] = True
         if held and cfg.max_pause > 0.0:
@@ -469,6 +556,18 @@ class WBCPolicy(Policy):
                         shift = float(np.clip(cfg.step_gain * (xi - centre) @ lat,
                                               -cfg.max_step_shift, cfg.max_step_shift))
                         p_des[:2] += shift * lat
+                    if cfg.step_gain_x > 0.0:
+                        # Forward capture step: the sole centre lands where the DCM is predicted
+                        # at touchdown (LIPM about the stance sole centre) minus dcm_step_offset.
+                        fwd = rot_pelvis[:2, 0] / max(np.linalg.norm(rot_pelvis[:2, 0]), 1e-6)
+                        ahead = np.flatnonzero(kin.contact[k:, s])
+                        t_rem = min(ahead[0] if ahead.size else 0,
+                                    cfg.max_step_time * rob.ref.fps) / rob.ref.fps
+                        xi_td = centre + (xi - centre) * np.exp(omega_pre * t_rem)
+                        sole = p_des[:2] + (kin.foot_rot[k, s] @ self._corners[s].mean(axis=0))[:2]
+                        err = (xi_td - sole) @ fwd - cfg.dcm_step_offset
+                        p_des[:2] += float(np.clip(cfg.step_gain_x * err, -cfg.max_step_shift_x,
+                                                   cfg.max_step_shift_x)) * fwd
                     side = 1.0 if s == 0 else -1.0   # left foot lies on +lat of the right one
                     width = (p_des[:2] - d.xpos[ob, :2]) @ lat * side
                     if width < cfg.min_step_width:
@@ -498,6 +597,8 @@ class WBCPolicy(Policy):
                 centres = [(d.xpos[g1.foot_ids[f]] + d.xmat[g1.foot_ids[f]].reshape(3, 3)
                             @ self._corners[f].mean(axis=0))[:2] for f in (0, 1)]
                 com_des[:2] = kin.load[k, 0] * centres[0] + kin.load[k, 1] * centres[1]
+                if held_target is not None and cfg.held_to_next_foot:
+                    com_des[:2] = held_target
             else:
                 com_des[:2] = kin.anchor[k] + base_shift
             lo, hi = pts.min(axis=0) + cfg.com_margin, pts.max(axis=0) - cfg.com_margin
@@ -513,8 +614,12 @@ class WBCPolicy(Policy):
             cop = xi + cfg.dcm_gain * (xi - com_des[:2])
             if not cfg.com_from_feet:
                 cop -= kin.anchor_vel[k] / omega
-            lo, hi = pts.min(axis=0) + cfg.cop_margin, pts.max(axis=0) - cfg.cop_margin
-            cop = np.clip(cop, np.minimum(lo, hi), np.maximum(lo, hi))
+            if cfg.cop_hull_single and len(pts) <= 4:
+                # Single support: the CoP region is the (yawed) sole itself, not its world box.
+                cop = _into_hull(cop, pts, cfg.cop_hull_margin)
+            else:
+                lo, hi = pts.min(axis=0) + cfg.cop_margin, pts.max(axis=0) - cfg.cop_margin
+                cop = np.clip(cop, np.minimum(lo, hi), np.maximum(lo, hi))
             acc_com[:2] = omega ** 2 * (com[:2] - cop)
         add(jcom, acc_com, np.array([cfg.w_com_xy, cfg.w_com_xy, cfg.w_com_z]))
 
