@@ -21,7 +21,7 @@ nodes:
     package: s3_generator
     executable: prompt
     parameters:
-      text: "a person waves with the right hand then squats"
+      text: "a person walks forward and waves with the right hand"
       num_candidates: 8
       references_per_candidate: 2
       wait_outcomes: true

@@ -18,7 +18,7 @@ from s3.bootstrap import COMMANDS, usage
 from s3.errors import S3Error
 
 NOT_YET = (
-    ("whole-body controller that walks forward and jumps (it falls after a few steps)", "issue 6"),
+    ("jumps under the whole-body controller (it falls on landing)", "issue 6's note"),
     ("verifier pool spread over hosts", "a later issue"),
     ("MoMask generator backend", "issue 7"),
     ("selector, clip streaming with stance blends, G1 bridge with arming/e-stop, MCAP recorder",
@@ -133,8 +133,8 @@ def cmd_demo(args: list[str]) -> int:
           "retargeter node turning each candidate into G1 references (direction and position "
           "matching); the verifier rolling each out in MuJoCo with its stance blends under "
           "'wbc', the weight-free whole-body controller (SONIC's weights are not here; the "
-          "outcomes say it is not the deployment policy). It stands, gestures, squats and "
-          "steps in place; walking forward still falls (issue 6 is open)")
+          "outcomes say it is not the deployment policy). Some candidates pass, others fall: "
+          "that spread is what selection exploits")
     gen = Launcher(load_launch_file(gen_launch)).run()
     gen_ok = gen.failed_node == "prompt" and gen.node_exit_code == 0
     print(f"   pipeline {'ran' if gen_ok else 'FAILED'}: {gen.reason}")
