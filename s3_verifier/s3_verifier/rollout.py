@@ -81,11 +81,14 @@ def rollout_batch(g1: G1Model, policy: Policy, references: list[RobotReference],
         if not active.any():
             break
         state = _state(g1, datas)
+        # Up-axis z component of each pelvis quaternion: cos(tilt) = 1 - 2 (x^2 + y^2).
+        quat = state.base_quat
+        cos_tilt = 1.0 - 2.0 * (quat[:, 1] ** 2 + quat[:, 2] ** 2)
         for i in np.flatnonzero(active):
             q_log[i][k], qd_log[i][k] = state.q[i], state.dq[i]
             pos_log[i][k], quat_log[i][k] = state.base_pos[i], state.base_quat[i]
             if stop_after_fall and (state.base_pos[i, 2] < criteria.FALL_PELVIS_HEIGHT or
-                                    criteria.tilt(state.base_quat[i][None])[0] > criteria.FALL_TILT):
+                                    cos_tilt[i] < np.cos(criteria.FALL_TILT)):
                 active[i] = False
                 length[i] = k + 1
         if not active.any():
