@@ -5,11 +5,12 @@ PACKAGE = "s3_generator"
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=[PACKAGE, f"{PACKAGE}.backends", f"{PACKAGE}.backends.procedural"],
+    packages=[PACKAGE, f"{PACKAGE}.backends", f"{PACKAGE}.backends.procedural",
+              f"{PACKAGE}.momask"],
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
-        (f"share/{PACKAGE}/launch", ["launch/generate.yaml"]),
+        (f"share/{PACKAGE}/launch", ["launch/generate.yaml", "launch/generate_momask.yaml"]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

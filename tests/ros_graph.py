@@ -37,3 +37,18 @@ def wait_for(node: rclpy.node.Node, predicate: Callable[[], bool], timeout: floa
     while not predicate():
         rclpy.spin_once(node, timeout_sec=0.05)
         assert time.monotonic() < deadline, "timed out"
+
+
+def prompt_client(node: rclpy.node.Node) -> tuple[object, list, list]:
+    """Subscribe ``node`` to /s3/status and /s3/candidates and publish on /s3/prompt; returns
+    (prompt publisher, statuses, candidates) once a generator is connected."""
+    from s3_msgs.msg import MotionCandidate, PromptRequest, RequestStatus
+
+    statuses: list = []
+    candidates: list = []
+    node.create_subscription(RequestStatus, "/s3/status", statuses.append, QOS)
+    node.create_subscription(MotionCandidate, "/s3/candidates", candidates.append, QOS)
+    pub = node.create_publisher(PromptRequest, "/s3/prompt", QOS)
+    wait_for(node, lambda: pub.get_subscription_count() > 0
+             and node.count_publishers("/s3/status") > 0, timeout=20)
+    return pub, statuses, candidates

@@ -7,9 +7,9 @@ import pytest
 from s3.launcher import NodeSpec
 
 rclpy = pytest.importorskip("rclpy")
-from ros_graph import QOS, running  # noqa: E402
+from ros_graph import prompt_client, running  # noqa: E402
 from ros_graph import wait_for as spin_until  # noqa: E402
-from s3_msgs.msg import MotionCandidate, Option, PromptRequest, RequestStatus  # noqa: E402
+from s3_msgs.msg import Option, PromptRequest, RequestStatus  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -17,12 +17,7 @@ def graph():
     spec = NodeSpec(name="generator", command=["generator"], package="s3_generator",
                     parameters={"max_num_candidates": 32}, ready_timeout=60)
     with running([spec], "generator_client") as (node, _):
-        statuses, candidates = [], []
-        node.create_subscription(RequestStatus, "/s3/status", statuses.append, QOS)
-        node.create_subscription(MotionCandidate, "/s3/candidates", candidates.append, QOS)
-        pub = node.create_publisher(PromptRequest, "/s3/prompt", QOS)
-        spin_until(node, lambda: pub.get_subscription_count() > 0
-                   and node.count_publishers("/s3/status") > 0, timeout=20)
+        pub, statuses, candidates = prompt_client(node)
         yield node, pub, statuses, candidates
 
 

@@ -7,7 +7,14 @@ generated. A bad request ends in a FAILED status naming the problem; the node se
 
 Parameters: ``backend`` (default procedural), ``num_candidates`` (default 8),
 ``max_num_candidates`` (32), ``max_prompt_chars`` (500), ``file_root`` (folder the file
-backend resolves relative names against).
+backend resolves relative names against), ``momask_checkpoints`` (MoMask's released
+``checkpoints`` folder), ``momask_clip`` (OpenAI's ``ViT-B-32.pt``), ``momask_device``
+(``cpu`` or e.g. ``cuda:0``).
+
+Batched backends (momask) sample the N candidates of a request as one batch and publish them
+when the batch is done; the others publish each candidate as soon as it is made. A backend
+that fails to load (missing checkpoints, say) fails that request with the reason and is tried
+again on the next one.
 """
 
 from __future__ import annotations
@@ -41,6 +48,10 @@ class GeneratorNode(Node):
             max_prompt_chars=int(self.declare_parameter("max_prompt_chars", 500).value),
             default_backend=str(self.declare_parameter("backend", "procedural").value))
         self.file_root = str(self.declare_parameter("file_root", "").value) or None
+        self.momask_options = {
+            "checkpoints": str(self.declare_parameter("momask_checkpoints", "").value),
+            "clip": str(self.declare_parameter("momask_clip", "").value),
+            "device": str(self.declare_parameter("momask_device", "cpu").value)}
         self.backends: dict[str, GeneratorBackend] = {}
         self.candidate_pub = self.create_publisher(MotionCandidate, "/s3/candidates", RELIABLE)
         self.status_pub = self.create_publisher(RequestStatus, "/s3/status", RELIABLE)
@@ -71,7 +82,8 @@ class GeneratorNode(Node):
 
     def backend(self, name: str) -> GeneratorBackend:
         if name not in self.backends:
-            options = {"root": self.file_root} if name == "file" else {}
+            options = {"file": {"root": self.file_root},
+                       "momask": self.momask_options}.get(name, {})
             self.backends[name] = make_backend(name, **options)
         return self.backends[name]
 
@@ -81,15 +93,28 @@ class GeneratorNode(Node):
         backend = self.backend(req.backend)
         self.status(msg.request_id, RequestStatus.GENERATING,
                     f"{req.num_candidates} candidates with {req.backend}", progress=0.0)
-        for i in range(req.num_candidates):
+        seeds = [req.seed + i for i in range(req.num_candidates)]
+        if backend.batched:
             t0 = time.process_time()
-            clip = backend.generate(req.text, req.seed + i)
-            out = to_message(clip, msg.request_id, req.text, i, req.num_candidates)
-            out.compute_time = float(time.process_time() - t0)
-            self.candidate_pub.publish(out)
-            self.status(msg.request_id, RequestStatus.GENERATING,
-                        f"candidate {i}: {clip.note[:200]}", candidate=i,
-                        progress=(i + 1) / req.num_candidates)
+            clips = backend.generate_batch(req.text, seeds, req.duration_s)
+            per_clip = (time.process_time() - t0) / max(1, len(clips))
+            for i, clip in enumerate(clips):
+                self.publish_candidate(msg.request_id, req.text, i, req.num_candidates, clip,
+                                       per_clip)
+            return
+        for i, seed in enumerate(seeds):
+            t0 = time.process_time()
+            clip = backend.generate(req.text, seed)
+            self.publish_candidate(msg.request_id, req.text, i, req.num_candidates, clip,
+                                   time.process_time() - t0)
+
+    def publish_candidate(self, request_id: str, text: str, index: int, total: int,
+                          clip: MotionClip, compute_time: float) -> None:
+        out = to_message(clip, request_id, text, index, total)
+        out.compute_time = float(compute_time)
+        self.candidate_pub.publish(out)
+        self.status(request_id, RequestStatus.GENERATING, f"candidate {index}: {clip.note[:200]}",
+                    candidate=index, progress=(index + 1) / total)
 
     def status(self, request_id: str, state: int, message: str, candidate: int = -1,
                progress: float = 0.0) -> None:

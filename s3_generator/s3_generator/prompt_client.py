@@ -38,6 +38,7 @@ class PromptClient(Node):
         self.n = int(self.declare_parameter("num_candidates", 8).value)
         self.seed = int(self.declare_parameter("seed", 0).value)
         self.generator = str(self.declare_parameter("generator", "").value)
+        self.duration_s = float(self.declare_parameter("duration_s", 0.0).value)
         out = str(self.declare_parameter("out_dir", "").value)
         self.out_dir = Path(out) if out else None
         self.timeout = float(self.declare_parameter("timeout", 60.0).value)
@@ -60,6 +61,8 @@ class PromptClient(Node):
                             seed=self.seed)
         if self.generator:
             msg.options = [Option(key="generator", value=self.generator)]
+        if self.duration_s > 0:
+            msg.options.append(Option(key="duration_s", value=f"{self.duration_s:g}"))
         self.pub.publish(msg)
 
     def on_candidate(self, msg: MotionCandidate) -> None:

@@ -26,6 +26,7 @@ class CheckedRequest:
     num_candidates: int
     seed: int
     backend: str
+    duration_s: float | None = None
 
 
 def check_request(text: str, num_candidates: int, seed: int, options: dict[str, str],
@@ -50,7 +51,35 @@ def check_request(text: str, num_candidates: int, seed: int, options: dict[str, 
     backend = options.get("generator", "") or limits.default_backend
     if backend not in BACKENDS:
         raise GenerationError(f"unknown generator backend {backend!r}; known: {', '.join(BACKENDS)}")
-    unknown = set(options) - {"generator"}
+    unknown = set(options) - set(REQUEST_OPTIONS)
     if unknown:
-        raise GenerationError(f"unknown request options {sorted(unknown)}; known: generator")
-    return CheckedRequest(text=text.strip(), num_candidates=n, seed=int(seed), backend=backend)
+        raise GenerationError(f"unknown request options {sorted(unknown)}; known: "
+                              f"{', '.join(REQUEST_OPTIONS)}")
+    duration = _duration(options.get("duration_s", ""), backend)
+    return CheckedRequest(text=text.strip(), num_candidates=n, seed=int(seed), backend=backend,
+                          duration_s=duration)
+
+
+REQUEST_OPTIONS = ("generator", "duration_s")
+"""Keys a PromptRequest's options may carry."""
+DURATION_BACKENDS = ("momask",)
+"""Backends that take a requested duration (the others decide it from the prompt or file)."""
+MAX_DURATION_S = 9.8
+"""s, MoMask's longest motion: 196 frames at 20 fps (HumanML3D's maximum)."""
+
+
+def _duration(value: str, backend: str) -> float | None:
+    """The ``duration_s`` option in seconds, or None when absent; GenerationError if bad."""
+    if not value.strip():
+        return None
+    if backend not in DURATION_BACKENDS:
+        raise GenerationError(f"the {backend} backend does not take duration_s (only "
+                              f"{', '.join(DURATION_BACKENDS)} does)")
+    try:
+        duration = float(value)
+    except ValueError:
+        raise GenerationError(f"duration_s {value!r} is not a number of seconds") from None
+    if not 0.2 <= duration <= MAX_DURATION_S:
+        raise GenerationError(f"duration_s {duration:g} is outside 0.2..{MAX_DURATION_S:g} s "
+                              "(MoMask's motion lengths)")
+    return duration

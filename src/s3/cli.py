@@ -20,10 +20,18 @@ from s3.errors import S3Error
 NOT_YET = (
     ("jumps under the whole-body controller (it falls on landing)", "issue 6's note"),
     ("verifier pool spread over hosts", "a later issue"),
-    ("MoMask generator backend", "issue 7"),
     ("selector, clip streaming with stance blends, G1 bridge with arming/e-stop, MCAP recorder",
      "later issues"),
 )
+
+
+MOMASK_ENV = ("S3_MOMASK_CHECKPOINTS", "S3_MOMASK_CLIP")
+"""Environment variables that make the demo sample from MoMask (both must be set)."""
+
+
+def _momask_files() -> tuple[str, str] | None:
+    values = tuple(os.environ.get(name, "").strip() for name in MOMASK_ENV)
+    return values if all(values) else None  # type: ignore[return-value]
 
 
 def cmd_test(args: list[str]) -> int:
@@ -129,13 +137,26 @@ def cmd_demo(args: list[str]) -> int:
     for old in [*cand_dir.glob("candidate_*.npy"), *cand_dir.glob("reference_*.npz")]:
         old.unlink()
     print(f"\n4. Sample, retarget, simulate: {gen_launch.relative_to(root)}: the generator node "
-          "(procedural text-to-motion) serving one prompt over /s3/prompt, N = 8; the "
+          "serving one prompt over /s3/prompt, N = 8; the "
           "retargeter node turning each candidate into G1 references (direction and position "
           "matching); the verifier rolling each out in MuJoCo with its stance blends under "
           "'wbc', the weight-free whole-body controller (SONIC's weights are not here; the "
           "outcomes say it is not the deployment policy). Some candidates pass, others fall: "
           "that spread is what selection exploits")
-    gen = Launcher(load_launch_file(gen_launch)).run()
+    specs = load_launch_file(gen_launch)
+    momask = _momask_files()
+    if momask:
+        for spec in specs:
+            if spec.name == "generator":
+                spec.parameters.update(backend="momask", momask_checkpoints=momask[0],
+                                       momask_clip=momask[1])
+        print(f"   generator backend: momask (MoMask's released checkpoints {momask[0]}, "
+              f"CLIP {momask[1]}), from {MOMASK_ENV[0]} and {MOMASK_ENV[1]}")
+    else:
+        print(f"   generator backend: procedural; to sample from MoMask here, set {MOMASK_ENV[0]} "
+              f"to its released checkpoints folder and {MOMASK_ENV[1]} to OpenAI's "
+              "ViT-B-32.pt (README, 'MoMask backend')")
+    gen = Launcher(specs).run()
     gen_ok = gen.failed_node == "prompt" and gen.node_exit_code == 0
     print(f"   pipeline {'ran' if gen_ok else 'FAILED'}: {gen.reason}")
     files = sorted(cand_dir.glob("candidate_*.npy"), key=lambda p: int(p.stem.split("_")[1]))

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from s3_generator.backends.base import GeneratorBackend, GenerationError
 
-BACKENDS = ("procedural", "file")
+BACKENDS = ("procedural", "file", "momask")
 
 
 def make_backend(name: str, **options) -> GeneratorBackend:
@@ -18,6 +18,9 @@ def make_backend(name: str, **options) -> GeneratorBackend:
     if name == "file":
         from s3_generator.backends.file import FileBackend
         return FileBackend(**options)
+    if name == "momask":
+        from s3_generator.backends.momask import MomaskBackend
+        return MomaskBackend(**options)
     raise GenerationError(f"unknown generator backend {name!r}; known: {', '.join(BACKENDS)}")
 
 

@@ -20,11 +20,19 @@ class GeneratorBackend(abc.ABC):
     """
 
     name: str = ""
+    batched: bool = False
+    """True: ``generate_batch`` samples all seeds at once (publish after the batch)."""
+    accepts_duration: bool = False
+    """True: the backend takes a requested duration (request option ``duration_s``)."""
 
     @abc.abstractmethod
     def generate(self, prompt: str, seed: int) -> MotionClip:
         """One clip for ``prompt`` sampled with ``seed``; raises GenerationError."""
 
-    def generate_batch(self, prompt: str, seeds: Sequence[int]) -> list[MotionClip]:
-        """Clips for several seeds (backends with batched models override this)."""
+    def generate_batch(self, prompt: str, seeds: Sequence[int],
+                       duration_s: float | None = None) -> list[MotionClip]:
+        """Clips for several seeds (backends with batched models override this).
+
+        ``duration_s`` is only given to backends with ``accepts_duration``.
+        """
         return [self.generate(prompt, s) for s in seeds]

@@ -1,0 +1,132 @@
+"""CLIP ViT-B/32 text features for MoMask, from OpenAI's weights in a local file.
+
+MoMask conditions on ``clip_model.encode_text(clip.tokenize(texts, truncate=True)).float()``:
+the raw (not normalised) 512-d projection of the end-of-text token (research/momask.md 1.7).
+Here open_clip (a maintained library on PyPI) provides the tokenizer (the same BPE vocabulary,
+77-token context, truncation ending in the end-of-text token) and the CLIP model with QuickGELU,
+which is OpenAI's architecture. On CPU the released code runs CLIP in float32 from OpenAI's
+float16 weights; so does this. (On a GPU the release casts CLIP to float16.)
+
+Accepted files:
+
+* OpenAI's ``ViT-B-32.pt`` (a TorchScript archive, as ``clip.load`` downloads it, sha256
+  40d36571...950af): its ``state_dict()`` is read;
+* a plain state dict with OpenAI's key names (``torch.save`` or ``.safetensors``), e.g.
+  open_clip's copy of the ``openai`` weights.
+
+The model's sizes are read off the tensors, so only a CLIP with OpenAI's layout loads; after
+loading, the image tower is dropped (MoMask uses the text tower only).
+"""
+
+from __future__ import annotations
+
+import warnings
+import zipfile
+from pathlib import Path
+
+import torch
+from torch import nn
+
+OPENAI_VIT_B32_SHA256 = "40d365715913c9da98579312b702a82c18be219cc2a73407c4526f58eba950af"
+"""sha256 of OpenAI's ViT-B-32.pt (the hash in its download address)."""
+
+_NON_TENSOR_KEYS = ("input_resolution", "context_length", "vocab_size")
+
+
+class ClipFileError(ValueError):
+    """A CLIP file that cannot be used; the message names the file and the problem."""
+
+
+def _is_torchscript(path: Path) -> bool:
+    if not zipfile.is_zipfile(path):
+        return False
+    with zipfile.ZipFile(path) as archive:
+        return any(name.endswith("constants.pkl") or "/code/" in name
+                   for name in archive.namelist())
+
+
+def read_openai_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
+    """The tensors of a CLIP file (TorchScript archive or state dict) under OpenAI's names."""
+    path = Path(path)
+    if not path.is_file():
+        raise ClipFileError(f"CLIP weights not found: {path} (expected OpenAI's ViT-B-32.pt)")
+    try:
+        if path.suffix == ".safetensors":
+            from safetensors.torch import load_file
+            state = load_file(str(path), device="cpu")
+        elif _is_torchscript(path):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", FutureWarning)   # OpenAI ships TorchScript
+                state = torch.jit.load(str(path), map_location="cpu").state_dict()
+        else:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+            if isinstance(state, dict) and "state_dict" in state:
+                state = state["state_dict"]
+    except ClipFileError:
+        raise
+    except Exception as exc:  # torch raises many types for a corrupt archive
+        raise ClipFileError(f"cannot read CLIP weights {path}: {exc}") from exc
+    if not isinstance(state, dict):
+        raise ClipFileError(f"{path} holds a {type(state).__name__}, not CLIP weights")
+    state = {k.removeprefix("module."): v for k, v in state.items()
+             if k not in _NON_TENSOR_KEYS}
+    needed = ("token_embedding.weight", "positional_embedding", "text_projection",
+              "ln_final.weight", "visual.conv1.weight")
+    missing = [k for k in needed if k not in state]
+    if missing:
+        raise ClipFileError(f"{path} is not an OpenAI-layout CLIP ViT state dict "
+                            f"(missing {', '.join(missing)})")
+    return state
+
+
+def _count_blocks(state: dict[str, torch.Tensor], prefix: str) -> int:
+    return len({k[len(prefix):].split(".")[0] for k in state if k.startswith(prefix)})
+
+
+def build_clip(state: dict[str, torch.Tensor]) -> nn.Module:
+    """An open_clip CLIP (QuickGELU) sized from OpenAI-layout tensors, weights loaded strictly."""
+    import open_clip
+    from open_clip.model import CLIPTextCfg, CLIPVisionCfg
+
+    text_width = state["ln_final.weight"].shape[0]
+    conv = state["visual.conv1.weight"]                      # (width, 3, patch, patch)
+    grid = round((state["visual.positional_embedding"].shape[0] - 1) ** 0.5)
+    text_cfg = CLIPTextCfg(
+        context_length=state["positional_embedding"].shape[0],
+        vocab_size=state["token_embedding.weight"].shape[0], width=text_width,
+        heads=text_width // 64, layers=_count_blocks(state, "transformer.resblocks."))
+    vision_cfg = CLIPVisionCfg(
+        layers=_count_blocks(state, "visual.transformer.resblocks."), width=conv.shape[0],
+        patch_size=conv.shape[-1], image_size=conv.shape[-1] * grid)
+    model = open_clip.CLIP(embed_dim=state["text_projection"].shape[1], vision_cfg=vision_cfg,
+                           text_cfg=text_cfg, quick_gelu=True)
+    result = model.load_state_dict({k: v.float() for k, v in state.items()}, strict=False)
+    if result.missing_keys or result.unexpected_keys:
+        raise ClipFileError(f"CLIP tensors do not match OpenAI's ViT layout: missing "
+                            f"{result.missing_keys[:5]}, unexpected {result.unexpected_keys[:5]}")
+    return model
+
+
+class ClipTextEncoder(nn.Module):
+    """texts -> (B, embed_dim) float32 text features, exactly MoMask's ``encode_text``."""
+
+    def __init__(self, clip: nn.Module) -> None:
+        super().__init__()
+        clip.visual = None          # the image tower is never used; free its memory
+        self.clip = clip.eval().requires_grad_(False)
+        self.context_length = int(clip.context_length)
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> "ClipTextEncoder":
+        return cls(build_clip(read_openai_state_dict(path)))
+
+    @property
+    def embed_dim(self) -> int:
+        return int(self.clip.text_projection.shape[1])
+
+    @torch.no_grad()
+    def forward(self, texts: list[str]) -> torch.Tensor:
+        import open_clip
+        device = self.clip.token_embedding.weight.device
+        tokens = open_clip.tokenize(list(texts), context_length=self.context_length).to(device)
+        return self.clip.encode_text(tokens, normalize=False).float()
