@@ -43,7 +43,8 @@ def _rot_y(a: np.ndarray) -> np.ndarray:
     return m
 
 
-def _fk(offsets: np.ndarray, parents: np.ndarray, local: np.ndarray, root: np.ndarray) -> np.ndarray:
+def _fk(offsets: np.ndarray, parents: np.ndarray, local: np.ndarray,
+        root: np.ndarray) -> np.ndarray:
     """(T, J, 3) positions from offsets (J, 3), local rotations (T, J, 3, 3), root (T, 3)."""
     n, joints = local.shape[:2]
     glob = np.empty_like(local)
@@ -126,7 +127,8 @@ def _template_walk(frames: int = 80, pitch: float = 0.0, speed: float = 0.8) -> 
         dist = np.linalg.norm(d, axis=1)
         assert dist.max() < 0.99 * (a + b)                          # reachable
         bend = np.arccos((dist ** 2 - a ** 2 - b ** 2) / (2 * a * b))  # knee forward
-        thigh_dir = np.arctan2(d[:, 1], d[:, 0]) - np.arctan2(b * np.sin(bend), a + b * np.cos(bend))
+        thigh_dir = (np.arctan2(d[:, 1], d[:, 0])
+                     - np.arctan2(b * np.sin(bend), a + b * np.cos(bend)))
         hip_rot = thigh_dir - np.arctan2(thigh[1], thigh[0])
         knee_rot = thigh_dir + bend - np.arctan2(shin[1], shin[0]) - hip_rot
         local[:, hip], local[:, knee] = _rot_x(hip_rot), _rot_x(knee_rot)
@@ -267,7 +269,8 @@ def test_facing_minus_z_exactly_is_not_nan():
     assert g[10, 0, 2] > 0.3 and abs(g[10, 0, 0]) < 0.05              # walks toward +Z
     feats = F.joints_to_features(joints, retarget=True)
     assert np.isfinite(feats).all()
-    assert np.abs(F.recover_from_ric(feats) - F.canonicalize(joints, retarget=True)[:-1]).max() < 1e-9
+    back = F.recover_from_ric(feats)
+    assert np.abs(back - F.canonicalize(joints, retarget=True)[:-1]).max() < 1e-9
 
 
 # --- round trips ------------------------------------------------------------------------------
@@ -339,6 +342,10 @@ def test_feature_functions_reject_bad_input():
         F.joints_to_features(bad)
     with pytest.raises(ValueError, match="features must be"):
         F.recover_from_ric(np.zeros((10, 50)))
+    bad = _humanml3d_walk()
+    bad[7, h.L_FOOT] = bad[7, h.L_ANKLE]
+    with pytest.raises(ValueError, match="left_ankle -> left_foot has zero length at frame 7"):
+        F.joints_to_features(bad)
     with pytest.raises(ValueError, match="target_offsets"):
         F.uniform_skeleton(_humanml3d_walk(), np.zeros((21, 3)))
 
@@ -367,8 +374,8 @@ def test_refit_has_template_bone_lengths(foot_ik):
     joints = F.canonicalize(_humanml3d_walk())
     out = K.refit_to_template(joints, iterations=20, foot_ik=foot_ik)
     assert out.shape == joints.shape and out.dtype == np.float64
-    np.testing.assert_allclose(h.bone_lengths(out)[:, 1:], np.tile(_template_bones(), (len(out), 1)),
-                               atol=1e-9)
+    np.testing.assert_allclose(h.bone_lengths(out)[:, 1:],
+                               np.tile(_template_bones(), (len(out), 1)), atol=1e-9)
     np.testing.assert_allclose(out[:, 0], joints[:, 0], atol=1e-12)  # the pelvis is the input's
 
 

@@ -2,7 +2,8 @@
 
 Both directions follow the dataset's own pipeline (HumanML3D ``process_file`` and
 ``recover_from_ric``, also in momask-codes ``utils/motion_process.py``), re-implemented in
-float64 numpy; the originals run through torch in float32, so they agree to ~1e-6.
+float64 numpy. The originals run through torch in float32: they agree to its rounding (joints
+~1e-6 m, rotation channels ~3e-5), and to 1e-13 when made to run in float64.
 
 Frame: HumanML3D is **Y-up**, metres, 20 fps; after the normalisation of ``canonicalize`` the
 subject faces **+Z** at frame 0 with its left on **+X**.
@@ -13,8 +14,8 @@ Feature layout for J = 22 joints (one row per frame pair: T joint frames give T 
 ``ROOT_ROT_VEL``   [0] rad/frame, arcsin(q_y) of the per-frame change q of the root rotation
                    (the yaw turning the body to face +Z; q = (cos a, 0, sin a, 0) rotates by
                    2a about +Y): **minus half** the heading's increment about +Y
-``ROOT_LIN_VEL``   [1:3] m/frame, root XZ displacement to the next frame, in that frame's
-                   facing frame
+``ROOT_LIN_VEL``   [1:3] m/frame, root XZ displacement to the next frame, in the next
+                   frame's facing frame
 ``ROOT_Y``         [3] m, pelvis height
 ``RIC``            [4:67] m, joints 1..21: XZ relative to the pelvis, absolute Y, rotated so
                    the body faces +Z
@@ -37,7 +38,6 @@ Quirks of the original kept on purpose, so features match the data MoMask was tr
   forced to the identity, so the root rotation is not exactly the body's facing.
 * Root velocity is rotated by the *next* frame's root rotation, local velocities by the
   *current* one.
-
 * The root rotation is the shortest-arc quaternion of each frame on its own (w >= 0), not
   made continuous in time: where the heading passes 180 degrees from frame 0's, the yaw step
   of that frame comes out with the wrong sign, and ``recover_from_ric`` drifts from there
@@ -55,8 +55,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from s3.humanml3d import (BONE_LENGTHS, L_ANKLE, L_FOOT, L_HIP, L_SHOULDER, NUM_JOINTS,
-                          PARENTS, R_ANKLE, R_FOOT, R_HIP, R_KNEE, R_SHOULDER)
+from s3.humanml3d import (BONE_LENGTHS, JOINT_NAMES, L_ANKLE, L_FOOT, L_HIP, L_SHOULDER,
+                          NUM_JOINTS, PARENTS, R_ANKLE, R_FOOT, R_HIP, R_KNEE, R_SHOULDER)
 
 FEATURE_DIM = 263
 ROOT_ROT_VEL = slice(0, 1)
@@ -228,6 +228,15 @@ def _check_joints(joints: np.ndarray, min_frames: int) -> np.ndarray:
     return j
 
 
+def _check_bones(joints: np.ndarray) -> None:
+    """Raise ValueError if a bone has zero length: the IK needs every bone's direction."""
+    lengths = np.linalg.norm(joints[:, 1:] - joints[:, PARENTS[1:]], axis=-1)
+    if (lengths <= 1e-9).any():
+        t, b = np.argwhere(lengths <= 1e-9)[0]
+        raise ValueError(f"bone {JOINT_NAMES[PARENTS[b + 1]]} -> {JOINT_NAMES[b + 1]} has zero "
+                         f"length at frame {t}")
+
+
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.sqrt((v ** 2).sum(-1, keepdims=True))
 
@@ -282,6 +291,7 @@ def uniform_skeleton(joints: np.ndarray, target_offsets: np.ndarray = TARGET_OFF
     tgt = np.asarray(target_offsets, dtype=np.float64)
     if tgt.shape != (NUM_JOINTS, 3):
         raise ValueError(f"target_offsets must be ({NUM_JOINTS}, 3), got shape {tgt.shape}")
+    _check_bones(j)
     lengths = np.concatenate([[0.0], np.linalg.norm(j[0, 1:] - j[0, PARENTS[1:]], axis=-1)])
     src = RAW_OFFSETS * lengths[:, None]
     src_leg = sum(np.abs(src[b]).max() for b in _SCALE_BONES)
@@ -336,6 +346,7 @@ def joints_to_features(joints: np.ndarray, feet_threshold: float = FEET_THRESHOL
         ``continuous_yaw``).
     """
     g = canonicalize(_check_joints(joints, 2), retarget, target_offsets)
+    _check_bones(g)
     n = g.shape[0]
 
     step = g[1:] - g[:-1]                                             # (T-1, 22, 3)

@@ -152,6 +152,7 @@ def _floor_height(joints: np.ndarray, config: FootLockConfig) -> float:
     lowest = np.sort(joints[:, list(FOOT_JOINTS_SMPL), 1].min(axis=1))
     n = len(lowest)
     lo, hi = (int(q * n) for q in config.floor_quantiles)
+    # An empty band (only with custom quantiles; the original would give NaN) uses the lowest.
     floor = float(np.mean(lowest[lo:hi])) if hi > lo else float(lowest[0])
     return 0.0 if floor > config.max_floor else floor
 
