@@ -57,7 +57,7 @@ def _stages(pipe: MomaskPipeline, n: int, settings: SamplingSettings) -> dict[st
                                   settings.temperature, settings.topk_filter_thres)
         t["masked transformer"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        ids = pipe.res.generate(base, cond, lens, 1.0, settings.topk_filter_thres,
+        ids = pipe.res.generate(base, cond, lens, 1.0, settings.res_topk_filter_thres,
                                 settings.res_cond_scale)
         t["residual transformer"] = time.perf_counter() - t0
         t0 = time.perf_counter(); out = pipe.vq.decode(ids).numpy(); t["vq decode"] = time.perf_counter() - t0

@@ -291,7 +291,7 @@ def test_missing_folder_names_every_expected_file(tmp_path):
                 "rvq_nq6_dc512_nc512_noshare_qdp0.2/meta/std.npy",
                 "length_estimator/model/finest.tar"]:
         assert rel in message
-    assert "9 of 9 files missing" in message and "download_models.sh" in message
+    assert "(9 of 9 files)" in message and "download_models.sh" in message
 
 
 def test_partial_folder_marks_only_the_missing_files(tmp_path, files):
@@ -352,3 +352,26 @@ def test_request_duration_is_passed_for_momask():
     req = check_request(PROMPT, 2, 0, {"generator": "momask", "duration_s": "4.5"},
                         GeneratorLimits())
     assert req.backend == "momask" and req.duration_s == 4.5
+
+
+def test_half_precision_clip_matches_the_release_gpu_layout(files):
+    full = ClipTextEncoder.from_file(files[1])
+    half = ClipTextEncoder.from_file(files[1]).half_like_openai()
+    assert half.clip.token_embedding.weight.dtype == torch.float32       # embeddings stay
+    assert half.clip.text_projection.dtype == torch.float16
+    block = half.clip.transformer.resblocks[0]
+    assert block.attn.in_proj_weight.dtype == torch.float16 and block.mlp.c_fc.weight.dtype == torch.float16
+    assert block.ln_1.weight.dtype == torch.float32
+    a, b = full([PROMPT]), half([PROMPT])
+    assert b.dtype == torch.float32 and not torch.equal(a, b)
+    assert torch.allclose(a, b, atol=2e-2)
+
+
+def test_torch_stack_imports_after_mujoco_in_one_process():
+    # torch's optional triton crashes a process that loaded mujoco first; the lock leaves it out.
+    import subprocess
+    import sys
+    code = "import mujoco, open_clip, torch; print(torch.utils._triton.has_triton())"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip() == "False"

@@ -106,12 +106,14 @@ def locate(root: str | Path) -> CheckpointTree:
         tree = CheckpointTree(t2m, vq_name=vq_name)
     missing = [p for p in tree.files() if not p.is_file()]
     if missing:
+        # Missing files first: a status message may be cut short, the list of what is needed
+        # must survive.
         listing = "\n".join(f"  {p.relative_to(t2m)}" + ("" if p.is_file() else "   <- missing")
                             for p in tree.files())
         raise CheckpointError(
-            f"MoMask checkpoint folder {t2m} is incomplete: {len(missing)} of "
-            f"{len(tree.files())} files missing. Expected under {t2m}:\n{listing}\n"
-            + WHERE_TO_GET)
+            f"MoMask checkpoint folder {t2m} is incomplete, missing "
+            f"{', '.join(str(p.relative_to(t2m)) for p in missing)} ({len(missing)} of "
+            f"{len(tree.files())} files); {WHERE_TO_GET}. Expected under {t2m}:\n{listing}")
     return tree
 
 

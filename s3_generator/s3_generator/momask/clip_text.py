@@ -5,7 +5,9 @@ the raw (not normalised) 512-d projection of the end-of-text token (research/mom
 Here open_clip (a maintained library on PyPI) provides the tokenizer (the same BPE vocabulary,
 77-token context, truncation ending in the end-of-text token) and the CLIP model with QuickGELU,
 which is OpenAI's architecture. On CPU the released code runs CLIP in float32 from OpenAI's
-float16 weights; so does this. (On a GPU the release casts CLIP to float16.)
+float16 weights; so does this. On a GPU the release casts CLIP's linear, convolution and
+attention weights and projections to float16 with LayerNorm computed in float32
+(``clip.model.convert_weights``); ``to_openai_half`` does the same, so GPU features match too.
 
 Accepted files:
 
@@ -107,6 +109,31 @@ def build_clip(state: dict[str, torch.Tensor]) -> nn.Module:
     return model
 
 
+class _Float32LayerNorm(nn.LayerNorm):
+    """OpenAI CLIP's LayerNorm: normalises in float32, returns the input's dtype."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return super().forward(x.float()).to(x.dtype)
+
+
+def to_openai_half(model: nn.Module) -> nn.Module:
+    """Cast ``model`` to float16 the way OpenAI's ``convert_weights`` does (in place)."""
+    half_names = ("in_proj_weight", "q_proj_weight", "k_proj_weight", "v_proj_weight",
+                  "in_proj_bias", "bias_k", "bias_v", "text_projection", "proj")
+    for module in model.modules():
+        if isinstance(module, (nn.Conv1d, nn.Conv2d, nn.Linear)):
+            module.weight.data = module.weight.data.half()
+            if module.bias is not None:
+                module.bias.data = module.bias.data.half()
+        for name in half_names:
+            tensor = getattr(module, name, None)
+            if isinstance(tensor, torch.Tensor):
+                tensor.data = tensor.data.half()
+        if type(module) is nn.LayerNorm:
+            module.__class__ = _Float32LayerNorm
+    return model
+
+
 class ClipTextEncoder(nn.Module):
     """texts -> (B, embed_dim) float32 text features, exactly MoMask's ``encode_text``."""
 
@@ -119,6 +146,11 @@ class ClipTextEncoder(nn.Module):
     @classmethod
     def from_file(cls, path: str | Path) -> "ClipTextEncoder":
         return cls(build_clip(read_openai_state_dict(path)))
+
+    def half_like_openai(self) -> "ClipTextEncoder":
+        """Run in float16 as the release does on a GPU (call after moving to the GPU)."""
+        to_openai_half(self.clip)
+        return self
 
     @property
     def embed_dim(self) -> int:

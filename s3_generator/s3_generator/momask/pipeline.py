@@ -6,8 +6,18 @@ decoding with ``time_steps`` 18, guidance 4, temperature 1, top 10 % of logits, 
 draws; residual layers with guidance 5 and temperature 1 (hard-coded in the release);
 decoding, un-normalising with the VQ's mean/std, ``recover_from_ric``, and MoMask's foot-contact
 IK refit (``foot_ik``). N samples of one prompt are one batch of N copies of the prompt, as the
-release batches its prompt list; the torch RNG is seeded once per batch (like ``fixseed``) in a
-forked RNG state, so the global state of the process is left as it was.
+release batches its prompt list; the torch RNG is seeded once per batch in a forked RNG state,
+so the global state of the process is left as it was.
+
+Seeding: ``sample(seed=S)`` equals the release run with ``torch.manual_seed(S)`` called right
+before its length estimation (checked draw for draw against momask-codes on CPU: identical
+CLIP features, lengths, all six token layers and decoded features). It is not the same as
+``gen_t2m.py --seed S``, whose ``fixseed`` runs before the models are built, and building them
+consumes random numbers (weight init, CLIP) on the CPU generator.
+
+Deliberate differences from the release, all where it would fail: a drawn length of 0 tokens
+becomes 1 (it cannot be decoded); a batch whose longest motion is 1 token runs (the release's
+residual transformer raises); lengths above 196 frames are refused (never trained).
 """
 
 from __future__ import annotations
@@ -50,6 +60,8 @@ class SamplingSettings:
     gumbel_sample: bool = False
     res_cond_scale: float = 5.0
     res_temperature: float = 1.0
+    res_topk_filter_thres: float = 0.9
+    """The release's residual layers always keep the top 10 % (``--topkr`` is base-only)."""
     foot_ik: bool = True
     """True: MoMask's foot-contact fix before the refit (its ``_ik`` output); False: the refit
     to the template skeleton alone (its plain output)."""
@@ -91,6 +103,8 @@ class MomaskPipeline:
         self.vq, self.mask, self.res, self.length, self.clip = (
             m.to(self.device).eval() for m in (vq, mask, res, length, clip))
         self.mean, self.std = mean, std
+        if self.device.type == "cuda":
+            self.clip.half_like_openai()     # as the release runs CLIP on a GPU
 
     @classmethod
     def from_files(cls, checkpoints: str | Path, clip_file: str | Path,
@@ -122,7 +136,8 @@ class MomaskPipeline:
     def sample_tokens(self, texts: list[str], seed: int, token_lens: list[int] | None,
                       settings: SamplingSettings) -> tuple[torch.Tensor, torch.Tensor, list[str]]:
         """(B, L, Q) token ids and (B,) lengths for ``texts``, seeded; see the module doc."""
-        forked = [self.device] if self.device.type == "cuda" else []
+        # torch.manual_seed seeds every CUDA device too: fork them all so none is left changed.
+        forked = list(range(torch.cuda.device_count())) if torch.cuda.is_available() else []
         notes = ["" for _ in texts]
         with torch.random.fork_rng(devices=forked):
             torch.manual_seed(seed)
@@ -139,7 +154,7 @@ class MomaskPipeline:
                                       settings.temperature, settings.topk_filter_thres,
                                       settings.gumbel_sample)
             ids = self.res.generate(base, cond, lens, settings.res_temperature,
-                                    settings.topk_filter_thres, settings.res_cond_scale)
+                                    settings.res_topk_filter_thres, settings.res_cond_scale)
         return ids, lens, notes
 
     def sample(self, texts: list[str], seed: int, num_frames: list[int] | None = None,
