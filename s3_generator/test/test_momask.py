@@ -375,3 +375,13 @@ def test_torch_stack_imports_after_mujoco_in_one_process():
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout.strip() == "False"
+
+
+def test_opt_file_without_a_needed_option_is_named(tmp_path, files):
+    root = tmp_path / "checkpoints"
+    shutil.copytree(files[0], root)
+    opt = root / "t2m" / "rvq_nq6_dc512_nc512_noshare_qdp0.2" / "opt.txt"
+    opt.write_text("\n".join(line for line in opt.read_text().splitlines()
+                             if not line.startswith("nb_code:")) + "\n")
+    with pytest.raises(GenerationError, match=r"opt\.txt: missing option\(s\) nb_code"):
+        make_backend("momask", checkpoints=str(root), clip=str(files[1]))

@@ -36,10 +36,15 @@ from s3_generator.momask.clip_text import ClipTextEncoder
 from s3_generator.momask.foot_ik import refit_to_template
 from s3_generator.momask.length_estimator import LengthEstimator
 from s3_generator.momask.mask_transformer import MaskTransformer
-from s3_generator.momask.options import read_opt
+from s3_generator.momask.options import read_opt, require
 from s3_generator.momask.residual_transformer import ResidualTransformer
 from s3_generator.momask.rvq import RVQVAE, RVQConfig
 from s3_generator.momask.transformer_config import TransformerConfig
+
+VQ_OPTIONS = ("nb_code", "code_dim", "output_emb_width", "down_t", "stride_t", "width", "depth",
+              "dilation_growth_rate", "num_quantizers")
+TRANSFORMER_OPTIONS = ("latent_dim", "ff_size", "n_layers", "n_heads", "dropout", "vq_name")
+"""Options each released ``opt.txt`` must give (the loaders read them)."""
 
 UNIT_LENGTH = 4
 """Frames per token (the VQ downsamples time by 4)."""
@@ -113,6 +118,9 @@ class MomaskPipeline:
         tree = locate(checkpoints)
         vq_opt, model_opt, res_opt = (read_opt(p) for p in
                                       (tree.vq_opt, tree.model_opt, tree.res_opt))
+        require(vq_opt, VQ_OPTIONS, tree.vq_opt)
+        require(model_opt, TRANSFORMER_OPTIONS, tree.model_opt)
+        require(res_opt, TRANSFORMER_OPTIONS + ("share_weight",), tree.res_opt)
         if res_opt.get("vq_name") != model_opt.get("vq_name"):
             raise CheckpointError(f"{tree.res_opt} names VQ {res_opt.get('vq_name')!r} but "
                                   f"{tree.model_opt} names {model_opt.get('vq_name')!r}")
