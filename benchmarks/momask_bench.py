@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import resource
 import statistics
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -20,7 +22,7 @@ import numpy as np
 import torch
 
 from s3.humanml3d_features import recover_from_ric
-from s3_generator.momask.foot_ik import refit_to_template
+from s3_generator.momask.foot_ik import refit_many_to_template
 from s3_generator.momask.pipeline import MomaskPipeline, SamplingSettings
 from s3_generator.momask.random_checkpoints import write_checkpoint_tree, write_clip
 
@@ -32,16 +34,27 @@ CACHE = Path(__file__).resolve().parents[1] / ".cache" / "bench_momask"
 
 
 def _files() -> tuple[Path, Path]:
+    """The random files, written by a child process so this one's peak memory is inference's."""
     ckpt, clip = CACHE / "checkpoints", CACHE / "ViT-B-32.pt"
-    if not (ckpt / "t2m" / "length_estimator" / "model" / "finest.tar").is_file():
-        write_checkpoint_tree(ckpt)
-    if not clip.is_file():
-        write_clip(clip, size="vit-b-32")
+    if not (ckpt / "t2m" / "length_estimator" / "model" / "finest.tar").is_file() or \
+            not clip.is_file():
+        subprocess.run([sys.executable, __file__, "--write-files"], check=True)
     return ckpt, clip
 
 
+def _write_files() -> None:
+    write_checkpoint_tree(CACHE / "checkpoints")
+    write_clip(CACHE / "ViT-B-32.pt", size="vit-b-32")
+
+
 def _rss_mib() -> float:
+    """MiB, peak resident memory of this process so far."""
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _current_rss_mib() -> float:
+    """MiB, resident memory now."""
+    return int(Path("/proc/self/statm").read_text().split()[1]) * resource.getpagesize() / 2**20
 
 
 def _stages(pipe: MomaskPipeline, n: int, settings: SamplingSettings) -> dict[str, float]:
@@ -66,8 +79,7 @@ def _stages(pipe: MomaskPipeline, n: int, settings: SamplingSettings) -> dict[st
     joints = [recover_from_ric(d.astype(np.float32)) for d in data]
     t["recover_from_ric"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    for j in joints:
-        refit_to_template(j, settings.ik_iterations, settings.foot_ik)
+    refit_many_to_template(joints, settings.ik_iterations, settings.foot_ik)
     t["foot-IK refit"] = time.perf_counter() - t0
     return t
 
@@ -77,11 +89,12 @@ def main() -> None:
     t0 = time.perf_counter()
     ckpt, clip = _files()
     print(f"random full-size files ready in {time.perf_counter() - t0:.1f} s ({CACHE})")
-    base_rss = _rss_mib()
+    base_rss = _rss_mib()   # python, torch and numpy imported
     t0 = time.perf_counter()
     pipe = MomaskPipeline.from_files(ckpt, clip)
-    print(f"load: {time.perf_counter() - t0:.1f} s, peak RSS {_rss_mib():.0f} MiB "
-          f"(before load {base_rss:.0f} MiB)")
+    print(f"load: {time.perf_counter() - t0:.1f} s, peak RSS {_rss_mib():.0f} MiB, resident "
+          f"after load {_current_rss_mib():.0f} MiB (after imports, before load: "
+          f"{base_rss:.0f} MiB)")
     settings = SamplingSettings()
     pipe.sample([PROMPT], seed=0, num_frames=[FRAMES])     # warm up
 
@@ -103,8 +116,11 @@ def main() -> None:
         total = sum(stages.values())
         parts = ", ".join(f"{k} {v:.2f} s ({100 * v / total:.0f}%)" for k, v in stages.items())
         print(f"stages, batch of {n}: {parts}")
-    print(f"peak RSS {_rss_mib():.0f} MiB")
+    print(f"peak RSS {_rss_mib():.0f} MiB, resident now {_current_rss_mib():.0f} MiB")
 
 
 if __name__ == "__main__":
-    main()
+    if sys.argv[1:] == ["--write-files"]:
+        _write_files()
+    else:
+        main()

@@ -560,3 +560,17 @@ def test_refit_speed_196_frames_100_iterations():
     elapsed = time.perf_counter() - start
     assert out.shape == (196, 22, 3)
     assert elapsed < 5.0, elapsed
+
+
+def test_refitting_many_clips_at_once_equals_one_by_one():
+    from s3_generator.momask.foot_ik import refit_many_to_template, refit_to_template
+    rng = np.random.default_rng(3)
+    clips = [_skate(_template_walk(frames), (7, 10, 8, 11)) + rng.normal(0, 0.01, (frames, 22, 3))
+             for frames in (30, 12, 45)]
+    for foot_ik in (True, False):
+        together = refit_many_to_template(clips, iterations=20, foot_ik=foot_ik)
+        alone = [refit_to_template(c, iterations=20, foot_ik=foot_ik) for c in clips]
+        assert [t.shape for t in together] == [c.shape for c in clips]
+        for t, a in zip(together, alone):
+            np.testing.assert_allclose(t, a, atol=1e-12)
+    assert refit_many_to_template([]) == []

@@ -16,8 +16,8 @@ Accepted files:
 * a plain state dict with OpenAI's key names (``torch.save`` or ``.safetensors``), e.g.
   open_clip's copy of the ``openai`` weights.
 
-The model's sizes are read off the tensors, so only a CLIP with OpenAI's layout loads; after
-loading, the image tower is dropped (MoMask uses the text tower only).
+The model's sizes are read off the tensors, so only a CLIP with OpenAI's layout loads; only
+the text tower is built and loaded (MoMask uses nothing else).
 """
 
 from __future__ import annotations
@@ -86,26 +86,34 @@ def _count_blocks(state: dict[str, torch.Tensor], prefix: str) -> int:
 
 
 def build_clip(state: dict[str, torch.Tensor]) -> nn.Module:
-    """An open_clip CLIP (QuickGELU) sized from OpenAI-layout tensors, weights loaded strictly."""
+    """An open_clip CLIP (QuickGELU) sized from OpenAI-layout tensors, its text tower loaded
+    strictly (every non-image tensor of the file, no more, no less); no image tower.
+
+    The image tower is never used by MoMask, so it is built at a token size and dropped
+    instead of being loaded (that saves ~1 GB at load time for ViT-B/32).
+    """
     import open_clip
     from open_clip.model import CLIPTextCfg, CLIPVisionCfg
 
     text_width = state["ln_final.weight"].shape[0]
-    conv = state["visual.conv1.weight"]                      # (width, 3, patch, patch)
-    grid = round((state["visual.positional_embedding"].shape[0] - 1) ** 0.5)
     text_cfg = CLIPTextCfg(
         context_length=state["positional_embedding"].shape[0],
         vocab_size=state["token_embedding.weight"].shape[0], width=text_width,
         heads=text_width // 64, layers=_count_blocks(state, "transformer.resblocks."))
-    vision_cfg = CLIPVisionCfg(
-        layers=_count_blocks(state, "visual.transformer.resblocks."), width=conv.shape[0],
-        patch_size=conv.shape[-1], image_size=conv.shape[-1] * grid)
-    model = open_clip.CLIP(embed_dim=state["text_projection"].shape[1], vision_cfg=vision_cfg,
-                           text_cfg=text_cfg, quick_gelu=True)
-    result = model.load_state_dict({k: v.float() for k, v in state.items()}, strict=False)
-    if result.missing_keys or result.unexpected_keys:
+    unused_vision = CLIPVisionCfg(layers=1, width=64, patch_size=32, image_size=32)
+    model = open_clip.CLIP(embed_dim=state["text_projection"].shape[1],
+                           vision_cfg=unused_vision, text_cfg=text_cfg, quick_gelu=True)
+    model.visual = None
+    text_state = {k: v for k, v in state.items() if not k.startswith("visual.")}
+    own = set(model.state_dict())
+    missing, unexpected = sorted(own - set(text_state)), sorted(set(text_state) - own)
+    if missing or unexpected:
         raise ClipFileError(f"CLIP tensors do not match OpenAI's ViT layout: missing "
-                            f"{result.missing_keys[:5]}, unexpected {result.unexpected_keys[:5]}")
+                            f"{missing[:5]}, unexpected {unexpected[:5]}")
+    try:
+        model.load_state_dict(text_state, strict=True)   # float16 -> float32 on copy
+    except RuntimeError as exc:                           # a shape that does not fit
+        raise ClipFileError(f"CLIP tensors do not match OpenAI's ViT layout: {exc}") from exc
     return model
 
 
@@ -139,7 +147,6 @@ class ClipTextEncoder(nn.Module):
 
     def __init__(self, clip: nn.Module) -> None:
         super().__init__()
-        clip.visual = None          # the image tower is never used; free its memory
         self.clip = clip.eval().requires_grad_(False)
         self.context_length = int(clip.context_length)
 

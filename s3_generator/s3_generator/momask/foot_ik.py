@@ -307,3 +307,24 @@ def refit_to_template(joints: np.ndarray, iterations: int = 100, foot_ik: bool =
     bvh_targets = targets[:, SMPL_TO_BVH]
     rot = _solve_rotations(bvh_targets, root, int(iterations))
     return _forward_kinematics(rot, root)[:, BVH_TO_SMPL]
+
+
+def refit_many_to_template(clips: list[np.ndarray], iterations: int = 100, foot_ik: bool = True,
+                           config: FootLockConfig = DEFAULT_FOOT_LOCK) -> list[np.ndarray]:
+    """``refit_to_template`` of each clip, with one IK solve for all of them.
+
+    The IK is independent per frame, so the frames of all clips are stacked and solved
+    together (the foot locking stays per clip); this removes the per-joint Python overhead
+    that dominates for short clips and gives the same joints as clip-by-clip refits.
+    """
+    if isinstance(iterations, bool) or int(iterations) != iterations or iterations < 0:
+        raise ValueError(f"iterations must be a non-negative integer, got {iterations!r}")
+    if not clips:
+        return []
+    checked = [_check(c, 2 if foot_ik else 1) for c in clips]
+    roots = [c[:, 0].copy() for c in checked]          # before the floor shift, as convert()
+    targets = [lock_feet(c, config) if foot_ik else c for c in checked]
+    root = np.concatenate(roots)
+    rot = _solve_rotations(np.concatenate(targets)[:, SMPL_TO_BVH], root, int(iterations))
+    fitted = _forward_kinematics(rot, root)[:, BVH_TO_SMPL]
+    return np.split(fitted, np.cumsum([len(c) for c in checked])[:-1])

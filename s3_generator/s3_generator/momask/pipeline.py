@@ -33,7 +33,7 @@ from s3_generator.momask.checkpoints import (DIM_POSE, CheckpointError, Checkpoi
                                              load_into, load_model_state, load_normalisation,
                                              locate)
 from s3_generator.momask.clip_text import ClipTextEncoder
-from s3_generator.momask.foot_ik import refit_to_template
+from s3_generator.momask.foot_ik import refit_many_to_template
 from s3_generator.momask.length_estimator import LengthEstimator
 from s3_generator.momask.mask_transformer import MaskTransformer
 from s3_generator.momask.options import read_opt, require
@@ -188,11 +188,10 @@ class MomaskPipeline:
         for k, frames in enumerate(out.num_frames):
             features = data[k, :frames]
             # The release recovers joints in float32 (torch .float()).
-            joints = recover_from_ric(features.astype(np.float32), 22).astype(np.float64)
             out.features.append(features)
-            out.joints.append(joints)
-            out.refit.append(refit_to_template(joints, iterations=settings.ik_iterations,
-                                               foot_ik=settings.foot_ik))
+            out.joints.append(recover_from_ric(features.astype(np.float32), 22).astype(np.float64))
+        out.refit = refit_many_to_template(out.joints, iterations=settings.ik_iterations,
+                                           foot_ik=settings.foot_ik)
         return out
 
 
