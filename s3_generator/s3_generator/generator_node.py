@@ -122,6 +122,10 @@ class GeneratorNode(Node):
 
     def stop(self) -> None:
         self.jobs.put(None)
+        # Let the worker end before the interpreter does: with the momask backend, exiting while
+        # the thread that ran torch is alive aborted the process ("terminate called without an
+        # active exception", SIGABRT) instead of exiting 0.
+        self.worker.join(timeout=10.0)
 
 
 def to_message(clip: MotionClip, request_id: str, prompt: str, index: int, total: int
