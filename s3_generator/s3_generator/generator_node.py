@@ -14,7 +14,8 @@ backend resolves relative names against), ``momask_checkpoints`` (MoMask's relea
 Batched backends (momask) sample the N candidates of a request as one batch and publish them
 when the batch is done; the others publish each candidate as soon as it is made. A backend
 that fails to load (missing checkpoints, say) fails that request with the reason and is tried
-again on the next one.
+again on the next one. A ``momask`` default backend is loaded at start-up, in the worker, so
+missing files show in the log at once and the first request does not wait for loading.
 """
 
 from __future__ import annotations
@@ -67,7 +68,23 @@ class GeneratorNode(Node):
         self.status(msg.request_id, RequestStatus.ACCEPTED, f"queued: {msg.text[:80]!r}")
         self.jobs.put(msg)
 
+    def preload(self) -> None:
+        """Load a default backend with weights before the first request, so a missing file
+        shows in the log at start-up and the first request is not slowed by loading."""
+        name = self.limits.default_backend
+        if name != "momask":
+            return
+        t0 = time.monotonic()
+        try:
+            self.backend(name)
+        except Exception as exc:  # whatever happens here, the node must go on serving
+            self.get_logger().error(f"{name} backend not loaded (requests will fail until the "
+                                    f"files are there): {exc}")
+            return
+        self.get_logger().info(f"{name} backend loaded in {time.monotonic() - t0:.1f} s")
+
     def serve(self) -> None:
+        self.preload()
         while rclpy.ok():
             msg = self.jobs.get()
             if msg is None:
