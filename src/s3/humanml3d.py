@@ -102,6 +102,19 @@ def normalize(joints: np.ndarray) -> np.ndarray:
     return out
 
 
+FLIGHT_HEIGHT_M = 0.05
+"""m, a foot whose lowest joint is this far above the floor is off the ground."""
+
+
+def both_feet_off_ground(joints: np.ndarray, floor: np.ndarray | float = 0.0,
+                         height: float = FLIGHT_HEIGHT_M) -> np.ndarray:
+    """(T,) bool: each foot's lowest joint (ankle or toe) more than ``height`` m above
+    ``floor`` (m, scalar or (T,)) in Z-up ``joints`` (T, 22, 3): ``MotionClip.ballistic``."""
+    left = np.minimum(joints[:, L_ANKLE, 2], joints[:, L_FOOT, 2])
+    right = np.minimum(joints[:, R_ANKLE, 2], joints[:, R_FOOT, 2])
+    return (left > floor + height) & (right > floor + height)
+
+
 def bone_lengths(joints: np.ndarray) -> np.ndarray:
     """(T, 22) m, per-frame distance of each joint to its parent (0 for the pelvis)."""
     j = np.asarray(joints)

@@ -41,7 +41,7 @@ import pybvh
 
 from s3.humanml3d import (FOOT_JOINTS, FPS, HEAD, JOINT_NAMES, L_ANKLE, L_FOOT, L_HIP, NUM_JOINTS,
                           PELVIS, R_ANKLE, R_FOOT, R_HIP, MotionClip, normalize, validate,
-                          yup_to_zup)
+                          both_feet_off_ground, yup_to_zup)
 from s3_generator.backends.base import GenerationError, GeneratorBackend
 
 SUPPORTED_SUFFIXES = (".npy", ".bvh")
@@ -57,8 +57,6 @@ HUMAN_LEG_RANGE_M = (0.55, 1.25)
 
 FLOOR_WINDOW_S = 0.5
 """s, window at the start and at the end of a clip in which the floor height is measured."""
-FLIGHT_HEIGHT_M = 0.05
-"""m, a foot this far above the floor is off the ground (for ``MotionClip.ballistic``)."""
 
 # HumanML3D limb joints -> BVH joint names tried in order, compared without case and without a
 # "namespace:" prefix (mixamorig:LeftArm). {S}: Left/Right (CMU, Mixamo), {s}: L/R (SMPL
@@ -420,17 +418,14 @@ def _floor_drift_and_flight(joints: np.ndarray, fps: float) -> tuple[float, np.n
     Captured floors are not level (the feet of CMU 07_01 rise 5.5 cm over its walk): the floor is
     taken as the lowest foot joint within the first and within the last ``FLOOR_WINDOW_S`` and is
     interpolated linearly in between; a frame is ballistic when each foot's lowest joint is more
-    than ``FLIGHT_HEIGHT_M`` above it.
+    than ``s3.humanml3d.FLIGHT_HEIGHT_M`` above it.
     """
     t = joints.shape[0]
     window = max(1, min(int(round(FLOOR_WINDOW_S * fps)), t // 2))
     feet_z = joints[:, list(FOOT_JOINTS), 2]
     start, end = float(feet_z[:window].min()), float(feet_z[-window:].min())
     floor = np.linspace(start, end, t) if t > 1 else np.array([start])
-    left = np.minimum(joints[:, L_ANKLE, 2], joints[:, L_FOOT, 2])
-    right = np.minimum(joints[:, R_ANKLE, 2], joints[:, R_FOOT, 2])
-    ballistic = (left > floor + FLIGHT_HEIGHT_M) & (right > floor + FLIGHT_HEIGHT_M)
-    return end - start, ballistic
+    return end - start, both_feet_off_ground(joints, floor)
 
 
 __all__ = ["FileBackend", "SUPPORTED_SUFFIXES", "UNIT_SIZES"]

@@ -21,18 +21,12 @@ import threading
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
-
-from s3.humanml3d import (FPS, L_ANKLE, L_FOOT, R_ANKLE, R_FOOT, MotionClip, normalize,
-                          yup_to_zup)
+from s3.humanml3d import FPS, MotionClip, both_feet_off_ground, normalize, yup_to_zup
 from s3_generator.backends.base import GenerationError, GeneratorBackend
 from s3_generator.momask.checkpoints import CheckpointError, locate
 from s3_generator.momask.clip_text import OPENAI_VIT_B32_SHA256, ClipFileError
 from s3_generator.momask.options import OptionsError
 from s3_generator.momask.pipeline import MomaskPipeline, SamplingSettings
-
-FLIGHT_HEIGHT_M = 0.05
-"""m, a foot whose lowest joint is this far above the floor is off the ground (``ballistic``)."""
 
 
 class MomaskBackend(GeneratorBackend):
@@ -96,15 +90,8 @@ class MomaskBackend(GeneratorBackend):
                 notes.append(samples.notes[k])
             clips.append(MotionClip(joints=joints, fps=FPS, generator=self.name,
                                     seed=int(seeds[0]), note="; ".join(notes),
-                                    ballistic=_flight(joints)))
+                                    ballistic=both_feet_off_ground(joints)))
         return clips
-
-
-def _flight(joints: np.ndarray) -> np.ndarray:
-    """(T,) bool: both feet above the floor (z = 0 after MoMask's foot fix and grounding)."""
-    left = np.minimum(joints[:, L_ANKLE, 2], joints[:, L_FOOT, 2])
-    right = np.minimum(joints[:, R_ANKLE, 2], joints[:, R_FOOT, 2])
-    return (left > FLIGHT_HEIGHT_M) & (right > FLIGHT_HEIGHT_M)
 
 
 __all__ = ["MomaskBackend"]
