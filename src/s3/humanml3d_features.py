@@ -47,13 +47,15 @@ Quirks of the original kept on purpose, so features match the data MoMask was tr
 Not kept: torch's ``cross`` without ``dim`` picks the first axis of size 3, which breaks the
 original on 3-frame clips; and its between-vectors quaternion is 0/0 for opposite vectors, so
 a body facing exactly -Z (at frame 0, or at any frame in the retarget's IK) makes every
-feature NaN. Both work here (``qbetween`` turns by pi about +Y).
+feature NaN. Both work here (``quat_between`` turns by pi about +Y).
 """
 
 from __future__ import annotations
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
+
+from s3.quaternion import quat_between, quat_conj, quat_mul, quat_rotate, quat_to_matrix
 
 from s3.humanml3d import (BONE_LENGTHS, JOINT_NAMES, L_ANKLE, L_FOOT, L_HIP, L_SHOULDER,
                           NUM_JOINTS, PARENTS, R_ANKLE, R_FOOT, R_HIP, R_KNEE, R_SHOULDER)
@@ -103,66 +105,6 @@ _SCALE_BONES = (R_KNEE, R_ANKLE)
 _CHAIN_FIRST = (1, 2, 3, 13, 14)
 
 
-# --- quaternions, (..., 4) arrays in (w, x, y, z) order ---------------------------------------
-
-def qmul(q: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """(..., 4) Hamilton product q * r (apply r, then q), broadcasting."""
-    q, r = np.asarray(q), np.asarray(r)
-    w0, x0, y0, z0 = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    w1, x1, y1, z1 = r[..., 0], r[..., 1], r[..., 2], r[..., 3]
-    return np.stack([w0 * w1 - x0 * x1 - y0 * y1 - z0 * z1,
-                     w0 * x1 + x0 * w1 + y0 * z1 - z0 * y1,
-                     w0 * y1 - x0 * z1 + y0 * w1 + z0 * x1,
-                     w0 * z1 + x0 * y1 - y0 * x1 + z0 * w1], axis=-1)
-
-
-def qinv(q: np.ndarray) -> np.ndarray:
-    """(..., 4) conjugate: the inverse of a unit quaternion."""
-    return np.asarray(q) * np.array([1.0, -1.0, -1.0, -1.0])
-
-
-def qrot(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """(..., 3) vectors ``v`` rotated by unit quaternions ``q`` (..., 4), broadcasting."""
-    q, v = np.asarray(q), np.asarray(v)
-    u = q[..., 1:]
-    uv = np.cross(u, v)
-    return v + 2.0 * (q[..., :1] * uv + np.cross(u, uv))
-
-
-def qbetween(v0: np.ndarray, v1: np.ndarray) -> np.ndarray:
-    """(..., 4) shortest-arc unit quaternion turning direction ``v0`` into ``v1`` (..., 3).
-
-    For opposite vectors (where the shortest arc is undefined) it turns by pi about the axis
-    nearest to +Y that is perpendicular to ``v0``, so a horizontal heading turns about +Y.
-    """
-    v0, v1 = np.broadcast_arrays(np.asarray(v0, dtype=float), np.asarray(v1, dtype=float))
-    w = np.sqrt((v0 ** 2).sum(-1) * (v1 ** 2).sum(-1)) + (v0 * v1).sum(-1)
-    q = np.concatenate([w[..., None], np.cross(v0, v1)], axis=-1)
-    norm = np.linalg.norm(q, axis=-1, keepdims=True)
-    scale = np.sqrt((v0 ** 2).sum(-1) * (v1 ** 2).sum(-1))[..., None]
-    opposite = (norm <= 1e-12 * np.maximum(scale, 1e-300))[..., 0] & (scale[..., 0] > 0)
-    if opposite.any():
-        d = v0[opposite] / np.linalg.norm(v0[opposite], axis=-1, keepdims=True)
-        axis = np.array([0.0, 1.0, 0.0]) - d[:, 1:2] * d
-        weak = np.linalg.norm(axis, axis=-1) < 1e-6  # v0 along Y: use the axis nearest +X
-        axis[weak] = np.array([1.0, 0.0, 0.0]) - d[weak, 0:1] * d[weak]
-        axis /= np.linalg.norm(axis, axis=-1, keepdims=True)
-        q[opposite] = np.concatenate([np.zeros((len(axis), 1)), axis], axis=-1)
-        norm[opposite] = 1.0
-    return q / norm
-
-
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) rotation matrices of quaternions (..., 4); need not be unit length."""
-    q = np.asarray(q)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    s = 2.0 / (q * q).sum(-1)
-    m = np.stack([1 - s * (y * y + z * z), s * (x * y - z * w), s * (x * z + y * w),
-                  s * (x * y + z * w), 1 - s * (x * x + z * z), s * (y * z - x * w),
-                  s * (x * z - y * w), s * (y * z + x * w), 1 - s * (x * x + y * y)], axis=-1)
-    return m.reshape(q.shape[:-1] + (3, 3))
-
-
 # --- features -> joints ------------------------------------------------------------------------
 
 def recover_root(features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -187,7 +129,7 @@ def recover_root(features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     step = np.zeros(f.shape[:-1] + (3,))
     step[..., 1:, 0] = f[..., :-1, 1]
     step[..., 1:, 2] = f[..., :-1, 2]
-    pos = np.cumsum(qrot(qinv(rot), step), axis=-2)
+    pos = np.cumsum(quat_rotate(quat_conj(rot), step), axis=-2)
     pos[..., 1] = f[..., 3]
     return rot, pos
 
@@ -209,7 +151,7 @@ def recover_from_ric(features: np.ndarray, joints_num: int = NUM_JOINTS) -> np.n
                          f"got shape {f.shape}")
     rot, pos = recover_root(f)
     ric = f[..., 4:need].reshape(f.shape[:-1] + (joints_num - 1, 3))
-    joints = qrot(qinv(rot)[..., None, :], ric)
+    joints = quat_rotate(quat_conj(rot)[..., None, :], ric)
     joints[..., 0] += pos[..., None, 0]
     joints[..., 2] += pos[..., None, 2]
     return np.concatenate([pos[..., None, :], joints], axis=-2)
@@ -244,7 +186,7 @@ def _unit(v: np.ndarray) -> np.ndarray:
 def _heading_rotation(across: np.ndarray) -> np.ndarray:
     """(..., 4) yaw turning the forward of a body whose right is ``across`` (..., 3) to +Z."""
     forward = _unit(np.cross(np.array([0.0, 1.0, 0.0]), _unit(across)))
-    return qbetween(forward, np.broadcast_to([0.0, 0.0, 1.0], forward.shape))
+    return quat_between(forward, np.broadcast_to([0.0, 0.0, 1.0], forward.shape))
 
 
 def _skeleton_ik(joints: np.ndarray, smooth_forward: bool) -> np.ndarray:
@@ -265,13 +207,13 @@ def _skeleton_ik(joints: np.ndarray, smooth_forward: bool) -> np.ndarray:
     if smooth_forward:
         forward = gaussian_filter1d(forward, FORWARD_SMOOTH_SIGMA, axis=0, mode="nearest")
     forward = _unit(forward)
-    root = qbetween(forward, np.broadcast_to([0.0, 0.0, 1.0], forward.shape))
+    root = quat_between(forward, np.broadcast_to([0.0, 0.0, 1.0], forward.shape))
     root[0] = (1.0, 0.0, 0.0, 0.0)
 
     bones = _unit(joints[:, 1:] - joints[:, PARENTS[1:]])
-    swing = np.concatenate([root[:, None], qbetween(RAW_OFFSETS[None, 1:], bones)], axis=1)
+    swing = np.concatenate([root[:, None], quat_between(RAW_OFFSETS[None, 1:], bones)], axis=1)
     before = np.array([0 if j in _CHAIN_FIRST else PARENTS[j] for j in range(NUM_JOINTS)])
-    quats = qmul(qinv(swing[:, before]), swing)
+    quats = quat_mul(quat_conj(swing[:, before]), swing)
     quats[:, 0] = root
     return quats
 
@@ -297,11 +239,11 @@ def uniform_skeleton(joints: np.ndarray, target_offsets: np.ndarray = TARGET_OFF
     src_leg = sum(np.abs(src[b]).max() for b in _SCALE_BONES)
     tgt_leg = sum(np.abs(tgt[b]).max() for b in _SCALE_BONES)
     bones = _unit(j[:, 1:] - j[:, PARENTS[1:]])
-    swing = qbetween(RAW_OFFSETS[None, 1:], bones)  # global rotation of each bone under FK
+    swing = quat_between(RAW_OFFSETS[None, 1:], bones)  # global rotation of each bone under FK
     out = np.empty_like(j)
     out[:, 0] = j[:, 0] * (tgt_leg / src_leg)
     for k in range(1, NUM_JOINTS):  # PARENTS[k] < k: parents are placed first
-        out[:, k] = out[:, PARENTS[k]] + qrot(swing[:, k - 1], tgt[k])
+        out[:, k] = out[:, PARENTS[k]] + quat_rotate(swing[:, k - 1], tgt[k])
     return out
 
 
@@ -324,7 +266,7 @@ def canonicalize(joints: np.ndarray, retarget: bool = False,
     j -= j[0, 0] * np.array([1.0, 0.0, 1.0])
     r_hip, l_hip, r_sdr, l_sdr = _FACE_JOINTS
     across = (j[0, r_hip] - j[0, l_hip]) + (j[0, r_sdr] - j[0, l_sdr])
-    return qrot(_heading_rotation(across), j)
+    return quat_rotate(_heading_rotation(across), j)
 
 
 def joints_to_features(joints: np.ndarray, feet_threshold: float = FEET_THRESHOLD,
@@ -359,13 +301,13 @@ def joints_to_features(joints: np.ndarray, feet_threshold: float = FEET_THRESHOL
         flip = np.cumsum((r_rot[1:] * r_rot[:-1]).sum(-1) < 0) % 2 == 1
         r_rot = r_rot.copy()
         r_rot[1:][flip] *= -1.0
-    root_vel = qrot(r_rot[1:], step[:, 0])
-    yaw_step = qmul(r_rot[1:], qinv(r_rot[:-1]))
+    root_vel = quat_rotate(r_rot[1:], step[:, 0])
+    yaw_step = quat_mul(r_rot[1:], quat_conj(r_rot[:-1]))
 
     local = g.copy()
     local[..., [0, 2]] -= g[:, :1, [0, 2]]
-    ric = qrot(r_rot[:, None], local)
-    local_vel = qrot(r_rot[:-1, None], step)
+    ric = quat_rotate(r_rot[:, None], local)
+    local_vel = quat_rotate(r_rot[:-1, None], step)
 
     return np.concatenate([
         np.arcsin(yaw_step[:, 2:3]), root_vel[:, [0, 2]], ric[:-1, 0, 1:2],

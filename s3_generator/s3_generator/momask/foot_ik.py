@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from s3.humanml3d import L_ANKLE, L_FOOT, NUM_JOINTS, R_ANKLE, R_FOOT
-from s3.humanml3d_features import qinv, qmul, qrot
+from s3.quaternion import quat_conj, quat_mul, quat_rotate
 
 SMPL_TO_BVH = np.array([0, 1, 4, 7, 10, 2, 5, 8, 11, 3, 6, 9, 12, 15, 13, 16, 18, 20, 14, 17,
                         19, 21])
@@ -237,8 +237,8 @@ def _forward_kinematics(rot: np.ndarray, root: np.ndarray) -> np.ndarray:
     glob[:, 0], pos[:, 0] = rot[:, 0], root
     for j in range(1, NUM_JOINTS):
         p = BVH_PARENTS[j]
-        pos[:, j] = pos[:, p] + qrot(glob[:, p], TEMPLATE_OFFSETS[j])
-        glob[:, j] = qmul(glob[:, p], rot[:, j])
+        pos[:, j] = pos[:, p] + quat_rotate(glob[:, p], TEMPLATE_OFFSETS[j])
+        glob[:, j] = quat_mul(glob[:, p], rot[:, j])
     return pos
 
 
@@ -264,24 +264,24 @@ def _solve_rotations(targets: np.ndarray, root: np.ndarray, iterations: int) -> 
             if p < 0:
                 pos[:, j], glob[:, j] = root, rot[:, j]
             else:
-                pos[:, j] = pos[:, p] + qrot(glob[:, p], TEMPLATE_OFFSETS[j])
-                glob[:, j] = qmul(glob[:, p], rot[:, j])
+                pos[:, j] = pos[:, p] + quat_rotate(glob[:, p], TEMPLATE_OFFSETS[j])
+                glob[:, j] = quat_mul(glob[:, p], rot[:, j])
             kids = _CHILDREN[j]
             if len(kids) == 0:
                 continue
             here = pos[:, j, None]                                    # (T, 1, 3)
-            now = qrot(glob[:, j, None], TEMPLATE_OFFSETS[kids])      # child - joint, (T, C, 3)
+            now = quat_rotate(glob[:, j, None], TEMPLATE_OFFSETS[kids])      # child - joint, (T, C, 3)
             want = targets[:, kids] - here
             now = now / (np.linalg.norm(now, axis=-1, keepdims=True) + 1e-10)
             want = want / (np.linalg.norm(want, axis=-1, keepdims=True) + 1e-10)
             angle = np.arccos(np.clip((now * want).sum(-1), -1.0, 1.0))
-            axis = qrot(qinv(glob[:, j, None]), np.cross(now, want))  # into the joint's frame
+            axis = quat_rotate(quat_conj(glob[:, j, None]), np.cross(now, want))  # into the joint's frame
             axis = axis / (np.linalg.norm(axis, axis=-1, keepdims=True) + 1e-10)
             turn = np.concatenate([np.cos(angle / 2)[..., None],
                                    axis * np.sin(angle / 2)[..., None]], axis=-1)
             turn = turn[:, 0] if len(kids) == 1 else _exp(_log(turn).mean(axis=1))
-            rot[:, j] = qmul(rot[:, j], turn)
-            glob[:, j] = rot[:, j] if p < 0 else qmul(glob[:, p], rot[:, j])
+            rot[:, j] = quat_mul(rot[:, j], turn)
+            glob[:, j] = rot[:, j] if p < 0 else quat_mul(glob[:, p], rot[:, j])
     return rot
 
 

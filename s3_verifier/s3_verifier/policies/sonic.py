@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from s3 import g1_spec
+from s3.quaternion import quat_conj, quat_mul, quat_to_matrix
 from s3.robot_reference import RobotReference
 
 from s3_verifier.policies.base import Policy, PolicyCommand, PolicyError, RobotState
@@ -78,39 +79,8 @@ _WHERE_TO_GET = (f"download {ENCODER_FILE} and {DECODER_FILE} of the default rel
 
 
 # ---------------------------------------------------------------------------------------------
-# Quaternion helpers (w, x, y, z; any leading batch shape)
+# Quaternion helpers SONIC's observations need (w, x, y, z; s3.quaternion has the basics)
 # ---------------------------------------------------------------------------------------------
-
-def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(..., 4) Hamilton product a * b (apply b, then a)."""
-    aw, ax, ay, az = np.moveaxis(np.asarray(a, dtype=np.float64), -1, 0)
-    bw, bx, by, bz = np.moveaxis(np.asarray(b, dtype=np.float64), -1, 0)
-    return np.stack([aw * bw - ax * bx - ay * by - az * bz,
-                     aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw], axis=-1)
-
-
-def quat_conj(q: np.ndarray) -> np.ndarray:
-    """(..., 4) conjugate (the inverse of a unit quaternion)."""
-    q = np.asarray(q, dtype=np.float64)
-    return np.concatenate([q[..., :1], -q[..., 1:]], axis=-1)
-
-
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) rotation matrix of (..., 4) quaternions.
-
-    Uses 2 / |q|^2 like IsaacLab's ``matrix_from_quat``, so a slightly non-unit quaternion (an
-    interpolated reference) still gives a rotation.
-    """
-    w, x, y, z = np.moveaxis(np.asarray(q, dtype=np.float64), -1, 0)
-    s = 2.0 / (w * w + x * x + y * y + z * z)
-    return np.stack([
-        np.stack([1 - s * (y * y + z * z), s * (x * y - z * w), s * (x * z + y * w)], -1),
-        np.stack([s * (x * y + z * w), 1 - s * (x * x + z * z), s * (y * z - x * w)], -1),
-        np.stack([s * (x * z - y * w), s * (y * z + x * w), 1 - s * (x * x + y * y)], -1),
-    ], axis=-2)
-
 
 def yaw_quat(q: np.ndarray) -> np.ndarray:
     """(..., 4) rotation about world Z by the heading of ``q``.
