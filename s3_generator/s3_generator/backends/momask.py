@@ -43,18 +43,19 @@ class MomaskBackend(GeneratorBackend):
                  settings: SamplingSettings | None = None) -> None:
         self.settings = settings or SamplingSettings()
         problems = []
+        tree = None
         try:
-            locate(checkpoints)
+            tree = locate(checkpoints)
         except CheckpointError as exc:
             problems.append(str(exc))
         if not str(clip) or not Path(clip).expanduser().is_file():
             problems.append(f"CLIP weights {'not given' if not str(clip) else 'not found: ' + str(clip)}"
                             " (generator parameter momask_clip): expected OpenAI's ViT-B-32.pt "
                             f"(sha256 {OPENAI_VIT_B32_SHA256[:8]}...), as clip.load downloads it")
-        if problems:
+        if problems or tree is None:
             raise GenerationError("\n".join(problems))
         try:
-            self.pipeline = MomaskPipeline.from_files(checkpoints, Path(clip).expanduser(),
+            self.pipeline = MomaskPipeline.from_files(tree, Path(clip).expanduser(),
                                                       device=device)
         except (CheckpointError, ClipFileError, OptionsError) as exc:
             raise GenerationError(str(exc)) from exc

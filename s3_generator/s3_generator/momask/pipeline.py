@@ -112,10 +112,11 @@ class MomaskPipeline:
             self.clip.half_like_openai()     # as the release runs CLIP on a GPU
 
     @classmethod
-    def from_files(cls, checkpoints: str | Path, clip_file: str | Path,
+    def from_files(cls, checkpoints: str | Path | CheckpointTree, clip_file: str | Path,
                    device: str = "cpu") -> "MomaskPipeline":
-        """Load the released tree under ``checkpoints`` and OpenAI's CLIP from ``clip_file``."""
-        tree = locate(checkpoints)
+        """Load the released tree under ``checkpoints`` (a folder, or one already located)
+        and OpenAI's CLIP from ``clip_file``."""
+        tree = checkpoints if isinstance(checkpoints, CheckpointTree) else locate(checkpoints)
         vq_opt, model_opt, res_opt = (read_opt(p) for p in
                                       (tree.vq_opt, tree.model_opt, tree.res_opt))
         require(vq_opt, VQ_OPTIONS, tree.vq_opt)
