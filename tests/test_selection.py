@@ -8,7 +8,7 @@ import pytest
 from s3 import criteria
 from s3.outcome import Outcome
 from s3.risk_features import RISK_SIGNS
-from s3.selection import CRITERIA, RiskNormalizer, paper_rank, select
+from s3.selection import CRITERIA, RiskNormalizer, choices_by_criterion, paper_rank, select
 
 PASS, CAUTION, REJECT = criteria.PASS, criteria.CAUTION, criteria.REJECT
 R = ("direction", "position")
@@ -99,8 +99,8 @@ def test_oracle_any_pass():
 def test_repeated_key_and_unknown_criterion_are_errors():
     with pytest.raises(ValueError, match=r"\(0, 'direction'\) appears more than once"):
         select([out(0), out(0)])
-    with pytest.raises(ValueError, match="unknown selection criterion 'strict'.*paper"):
-        select([out(0)], criterion="strict")
+    with pytest.raises(ValueError, match="unknown selection criterion 'lenient'.*paper, strict"):
+        select([out(0)], criterion="lenient")
 
 
 def test_a_new_criterion_is_one_registry_entry(monkeypatch):
@@ -185,3 +185,18 @@ def test_summary_is_plain_values():
     assert summary["chosen"] == {"candidate_index": 0, "retargeter": "direction", "gate": "PASS",
                                  "tracking_error": pytest.approx(0.1)}
     assert summary["kinematic_best"] is None and summary["oracle_any_pass"] is True
+
+
+def test_strict_criterion_rejects_a_candidate_whose_base_did_not_follow():
+    # Candidate 0 stood still while its reference walked (paper: PASS, lower e); candidate 1
+    # walked with it (a little more joint error).
+    still = Outcome(request_id="r", candidate_index=0, retargeter="direction", gate=criteria.PASS,
+                    upright=True, tracked=True, tracking_error=0.05, base_error_max=1.6,
+                    tracked_strict=False, gate_strict=criteria.REJECT)
+    walks = Outcome(request_id="r", candidate_index=1, retargeter="direction", gate=criteria.PASS,
+                    upright=True, tracked=True, tracking_error=0.09, base_error_max=0.12,
+                    tracked_strict=True, gate_strict=criteria.PASS)
+    assert select([still, walks], criterion="paper").chosen is still
+    assert select([still, walks], criterion="strict").chosen is walks
+    assert select([still], criterion="strict").chosen is None
+    assert choices_by_criterion([still, walks]) == {"paper": still, "strict": walks}

@@ -31,6 +31,16 @@ float32 start_deviation    # [rad] L2 norm of the reference's first clip frame m
 bool above_export_floor    # the simulated pelvis stayed above 0.5 m throughout
 float32 compute_time       # [s] CPU seconds of the rollout
 
+# Base tracking (not part of the paper's criteria; see s3.criteria, the strict criterion)
+float32 base_error_mean    # [m] horizontal pelvis error, mean over the clip frames
+float32 base_error_max     # [m] horizontal pelvis error, max over every simulated frame
+float32 heading_error_max  # [rad] largest heading (yaw) error
+float32 travel_asked       # [m] horizontal pelvis path length of the reference's clip
+float32 travel_achieved    # [m] the same of the rollout
+bool tracked_strict        # tracked, and the base within the strict bounds
+uint8 gate_strict          # the gate under the strict criterion (REJECT unless tracked_strict)
+float32 reference_lag      # [s] the policy's own reference clock behind the rollout's at its end
+
 # Optional achieved trajectory (empty when not requested), at fps, T frames.
 float32 fps
 uint32 num_frames

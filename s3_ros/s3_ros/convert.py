@@ -112,10 +112,13 @@ _OUTCOME_FIELDS = ("request_id", "candidate_index", "retargeter", "verifier_id",
                    "fallen_reason", "failed_part", "time_of_fall", "tracking_error",
                    "min_pelvis_height", "max_tilt", "max_joint_rate", "max_joint_rate_rollout",
                    "start_deviation", "above_export_floor", "compute_time", "reference_hash",
-                   "num_candidates", "num_retargeters", "fps")
+                   "num_candidates", "num_retargeters", "fps", "base_error_mean",
+                   "base_error_max", "heading_error_max", "travel_asked", "travel_achieved",
+                   "tracked_strict", "gate_strict", "reference_lag")
 _FLOAT_FIELDS = {"time_of_fall", "tracking_error", "min_pelvis_height", "max_tilt",
                  "max_joint_rate", "max_joint_rate_rollout", "start_deviation", "compute_time",
-                 "fps"}
+                 "fps", "base_error_mean", "base_error_max", "heading_error_max", "travel_asked",
+                 "travel_achieved", "reference_lag"}
 _TEXT_LIMIT = 500
 
 
@@ -147,6 +150,7 @@ def outcome_from_message(msg: RolloutOutcome) -> Outcome:
     """The Outcome a RolloutOutcome carries (achieved trajectory when present)."""
     o = Outcome(**{name: getattr(msg, name) for name in _OUTCOME_FIELDS})
     o.gate = int(o.gate)
+    o.gate_strict = int(o.gate_strict)
     o.risk_features = risk_features_from_message(msg)
     t = int(msg.num_frames)
     if t and len(msg.achieved_joint_positions):

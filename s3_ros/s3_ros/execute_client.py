@@ -29,7 +29,7 @@ from s3_msgs.srv import SetArmed
 
 from s3.bounds import PROMPT_INT32, text_problem
 from s3.launcher import READY_MARKER
-from s3.outcome_table import format_outcome_table
+from s3.outcome_table import format_choices, format_outcome_table
 from s3.request_progress import RequestProgress
 
 from s3_ros.convert import outcome_from_message
@@ -182,6 +182,7 @@ class ExecuteClient(Node):
             print(f"selection ({sel.criterion or 'paper'}): "
                   + (f"candidate {sel.chosen_index} / {sel.chosen_retargeter}" if chosen
                      else "none") + f"; {sel.reason}", flush=True)
+            print(format_choices(outcomes), flush=True)
             print(f"arms: first sample {sel.first_sample_index}/{sel.first_sample_retargeter} "
                   f"(gate {sel.first_sample_gate}), kinematic best {sel.kinematic_best_index}/"
                   f"{sel.kinematic_best_retargeter} (gate {sel.kinematic_best_gate}), oracle "

@@ -111,7 +111,8 @@ def rollout_batch(g1: G1Model, policy: Policy, references: list[RobotReference],
         verdict = criteria.evaluate(
             sim_height=pos_log[i][:n, 2], sim_quat=quat_log[i][:n], sim_q=q_log[i][:n],
             ref_height=r.base_pos[:, 2], ref_quat=r.base_quat, ref_q=r.joint_pos,
-            ref_qdot=r.joint_vel, phase=tl.phase, fps=r.fps, sim_qdot=qd_log[i][:n])
+            ref_qdot=r.joint_vel, phase=tl.phase, fps=r.fps, sim_qdot=qd_log[i][:n],
+            sim_xy=pos_log[i][:n, :2], ref_xy=r.base_pos[:, :2])
         results.append(RolloutResult(verdict=verdict, policy=policy.name, timeline=tl,
                                      achieved_q=q_log[i][:n], achieved_base_pos=pos_log[i][:n],
                                      achieved_base_quat=quat_log[i][:n], cpu_seconds=cpu))

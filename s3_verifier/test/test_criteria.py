@@ -120,3 +120,76 @@ def test_failed_part_is_named():
     h[170:] = 0.2
     v = run(sim_h=h, phase=phase)
     assert v.fallen and v.failed_part == "blend_out"
+
+
+# --- base tracking and the strict criterion -----------------------------------------------
+
+def walk_xy(speed: float, seconds_stalled: float = 0.0) -> np.ndarray:
+    """(T, 2) m, a pelvis walking along +x at ``speed`` m/s after standing ``seconds_stalled``."""
+    t = np.arange(T) / FPS
+    return np.stack([speed * np.clip(t - seconds_stalled, 0.0, None), np.zeros(T)], axis=1)
+
+
+def run_base(sim_xy, ref_xy, sim_yaw=0.0, ref_yaw=0.0, **kw):
+    yaw = lambda deg: Rotation.from_euler("Z", np.full((T, 1), deg),  # noqa: E731
+                                          degrees=True).as_quat(scalar_first=True)
+    ref_q = np.tile(g1_spec.DEFAULT_STANCE, (T, 1))
+    return criteria.evaluate(np.full(T, 0.75), yaw(sim_yaw), ref_q, np.full(T, 0.75), yaw(ref_yaw),
+                             ref_q, np.zeros((T, 29)), np.ones(T, dtype=int), FPS,
+                             sim_xy=sim_xy, ref_xy=ref_xy, **kw)
+
+
+def test_a_robot_that_stands_while_its_reference_walks_is_tracked_by_the_paper_only():
+    v = run_base(sim_xy=np.zeros((T, 2)), ref_xy=walk_xy(0.5))  # 4 s at 0.5 m/s: 2 m behind
+    assert v.tracked and v.gate == criteria.PASS          # the paper never looks at the base
+    assert not v.tracked_strict and v.gate_strict == criteria.REJECT
+    assert v.base_error_max == pytest.approx(0.5 * (T - 1) / FPS, rel=1e-9)
+    assert v.travel_achieved == pytest.approx(0.0, abs=1e-12)
+    assert v.travel_ratio == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("stall, strict", [(0.55, True), (0.65, False)])
+def test_strict_base_error_bound(stall, strict):
+    # Standing ``stall`` s at 0.5 m/s, then walking at the reference's speed: a constant lag.
+    v = run_base(sim_xy=walk_xy(0.5, stall), ref_xy=walk_xy(0.5))
+    assert v.base_error_max == pytest.approx(0.5 * stall, abs=1e-9)
+    assert v.tracked_strict is strict and (v.gate_strict == criteria.PASS) is strict
+    assert v.gate == criteria.PASS
+
+
+@pytest.mark.parametrize("deg, strict", [(29.0, True), (31.0, False)])
+def test_strict_heading_bound(deg, strict):
+    v = run_base(sim_xy=np.zeros((T, 2)), ref_xy=np.zeros((T, 2)), sim_yaw=deg)
+    assert v.heading_error_max == pytest.approx(np.radians(deg), abs=1e-9)
+    assert v.tracked_strict is strict and v.tracked  # 31 deg is within the paper's 45
+
+
+def test_heading_error_wraps_around_pi():
+    v = run_base(sim_xy=np.zeros((T, 2)), ref_xy=np.zeros((T, 2)), sim_yaw=179.0, ref_yaw=-179.0)
+    assert v.heading_error_max == pytest.approx(np.radians(2.0), abs=1e-9)
+
+
+def test_travel_ignores_step_sway_and_counts_a_walk():
+    ref = walk_xy(0.5)
+    sway = ref + np.stack([np.zeros(T), 0.04 * np.sin(2 * np.pi * 1.0 * np.arange(T) / FPS)], axis=1)
+    v = run_base(sim_xy=sway, ref_xy=ref)
+    assert v.travel_ratio == pytest.approx(1.0, abs=0.02)
+    in_place = run_base(sim_xy=sway - ref, ref_xy=np.zeros((T, 2)))
+    assert np.isnan(in_place.travel_ratio) and in_place.travel_achieved < 0.02
+
+
+def test_without_base_positions_the_strict_criterion_fails():
+    v = run()
+    assert v.tracked and np.isnan(v.base_error_max) and not v.tracked_strict
+    assert v.gate_strict == criteria.REJECT
+
+
+def test_a_fallen_rollout_is_rejected_by_both():
+    h = np.full(T, 0.75)
+    h[150:] = 0.2
+    ref_q = np.tile(g1_spec.DEFAULT_STANCE, (T, 1))
+    quat = quat_tilt(0.0)
+    v = criteria.evaluate(h, quat, ref_q, np.full(T, 0.75), quat, ref_q, np.zeros((T, 29)),
+                          np.ones(T, dtype=int), FPS, sim_xy=np.zeros((T, 2)),
+                          ref_xy=np.zeros((T, 2)))
+    assert v.gate == criteria.REJECT and v.gate_strict == criteria.REJECT

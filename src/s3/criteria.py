@@ -1,8 +1,17 @@
-"""The S3 paper's rollout criteria and hardware gate, thresholds in one place.
+"""The S3 paper's rollout criteria and hardware gate, and a stricter criterion that also
+judges where the robot went; thresholds in one place.
 
-Inputs are plain trajectories at the control rate (50 Hz): the simulated pelvis height and
+Inputs are plain trajectories at the control rate (50 Hz): the simulated pelvis position and
 orientation and joint angles, and the same of the reference, plus the phase of every frame
-(blend in, clip, blend out; see ``s3.stance_blend``).
+(blend in, clip, blend out; see ``s3.stance_blend``). Simulated frame k is compared with
+timeline frame k: a controller that lets its own reference clock fall behind is judged on the
+clock the operator sees.
+
+The paper's criteria (``tracked``, ``gate``) are exactly the paper's: they never look at the
+horizontal pelvis position, so a robot that stands still while its reference walks away is
+"tracked". The strict criterion (``tracked_strict``, ``gate_strict``) adds base tracking: the
+horizontal pelvis stays within ``STRICT_BASE_ERROR`` of the reference's and the heading within
+``STRICT_HEADING_ERROR``; a rollout that is not strictly tracked is REJECT under it.
 """
 
 from __future__ import annotations
@@ -27,6 +36,12 @@ TRACK_JOINT_ERROR = 0.3          # rad: mean joint error bound
 GATE_START_DEVIATION = 0.6       # rad: first reference frame vs the standing pose
 GATE_JOINT_RATE = 8.0            # rad/s
 EXPORT_FLOOR = 0.5               # m: the simulated pelvis stays above this for export
+# Strict criterion (S3's, not the paper's): base tracking
+STRICT_BASE_ERROR = 0.30         # m: horizontal pelvis error bound, every frame that ran
+STRICT_HEADING_ERROR = np.radians(30.0)  # rad: heading (yaw) error bound, every frame
+TRAVEL_MIN_ASKED = 0.10          # m: below this the travel ratio is undefined (NaN)
+TRAVEL_SMOOTHING_SECONDS = 1.0   # s: paths are averaged over this window first (a gait cycle:
+                                 # the pelvis's step-to-step sway is not travel)
 
 PASS, CAUTION, REJECT = 0, 1, 2
 GATE_NAMES = ("PASS", "CAUTION", "REJECT")
@@ -46,6 +61,13 @@ class Verdict:
     max_joint_rate: rad/s, of the reference's clip. The gate uses the reference's rate: it is a
         property of the motion known before execution and is not inflated by simulation noise.
         ``max_joint_rate_rollout`` is the simulated one, reported beside it.
+    base_error_mean, base_error_max: m, horizontal distance between the simulated and the
+        reference pelvis, mean over the clip frames and max over every frame that ran.
+    heading_error_max: rad, largest heading (yaw) difference over every frame that ran.
+    travel_asked, travel_achieved: m, horizontal pelvis path length over the clip, of the
+        reference and of the rollout (averaged over ``TRAVEL_SMOOTHING_SECONDS``).
+    tracked_strict, gate_strict: the strict criterion (module doc); NaN base fields (no base
+        positions given) fail it.
     """
 
     fallen: bool
@@ -62,10 +84,29 @@ class Verdict:
     start_deviation: float
     above_export_floor: bool
     gate: int
+    base_error_mean: float = float("nan")
+    base_error_max: float = float("nan")
+    heading_error_max: float = float("nan")
+    travel_asked: float = float("nan")
+    travel_achieved: float = float("nan")
+    tracked_strict: bool = False
+    gate_strict: int = REJECT
 
     @property
     def gate_name(self) -> str:
         return GATE_NAMES[self.gate]
+
+    @property
+    def travel_ratio(self) -> float:
+        """Travel achieved over travel asked (NaN when less than ``TRAVEL_MIN_ASKED`` was asked)."""
+        return travel_ratio(self.travel_asked, self.travel_achieved)
+
+
+def travel_ratio(asked: float, achieved: float) -> float:
+    """``achieved / asked``, NaN when ``asked`` is below ``TRAVEL_MIN_ASKED`` m or unknown."""
+    if not np.isfinite(asked) or asked < TRAVEL_MIN_ASKED:
+        return float("nan")
+    return float(achieved / asked)
 
 
 def tilt(quat_wxyz: np.ndarray) -> np.ndarray:
@@ -81,6 +122,32 @@ def orientation_error(quat_a: np.ndarray, quat_b: np.ndarray) -> np.ndarray:
     return (ra.inv() * rb).magnitude()
 
 
+def heading(quat_wxyz: np.ndarray) -> np.ndarray:
+    """(T,) rad, yaw of the body x-axis projected on the floor (world z up)."""
+    fwd = Rotation.from_quat(quat_wxyz, scalar_first=True).apply([1.0, 0.0, 0.0])
+    return np.arctan2(fwd[:, 1], fwd[:, 0])
+
+
+def heading_error(quat_a: np.ndarray, quat_b: np.ndarray) -> np.ndarray:
+    """(T,) rad in [0, pi], the difference of the headings of two wxyz sequences."""
+    d = heading(quat_a) - heading(quat_b)
+    return np.abs(np.arctan2(np.sin(d), np.cos(d)))
+
+
+def path_length(xy: np.ndarray, fps: float) -> float:
+    """m, length of the horizontal path (T, 2) after a moving average over
+    ``TRAVEL_SMOOTHING_SECONDS`` (a path shorter than the window: its end-to-end distance)."""
+    xy = np.asarray(xy, dtype=np.float64)
+    w = max(int(round(TRAVEL_SMOOTHING_SECONDS * fps)), 1)
+    if xy.shape[0] < 2:
+        return 0.0
+    if xy.shape[0] <= w:
+        return float(np.linalg.norm(xy[-1] - xy[0]))
+    kernel = np.ones(w) / w
+    smooth = np.stack([np.convolve(xy[:, j], kernel, mode="valid") for j in range(2)], axis=1)
+    return float(np.linalg.norm(np.diff(smooth, axis=0), axis=1).sum())
+
+
 def _longest_run(mask: np.ndarray) -> tuple[int, int]:
     """(length, end index exclusive) of the longest run of True."""
     best, best_end, run = 0, 0, 0
@@ -94,10 +161,13 @@ def _longest_run(mask: np.ndarray) -> tuple[int, int]:
 def evaluate(sim_height: np.ndarray, sim_quat: np.ndarray, sim_q: np.ndarray,
              ref_height: np.ndarray, ref_quat: np.ndarray, ref_q: np.ndarray,
              ref_qdot: np.ndarray, phase: np.ndarray, fps: float,
-             sim_qdot: np.ndarray | None = None) -> Verdict:
+             sim_qdot: np.ndarray | None = None, sim_xy: np.ndarray | None = None,
+             ref_xy: np.ndarray | None = None) -> Verdict:
     """The verdict of a rollout. Arrays are per control frame, (T,), (T, 4) wxyz, (T, 29) rad,
-    (T, 29) rad/s; ``phase`` (T,) 0 blend in, 1 clip, 2 blend out. A rollout that stopped early
-    (after a fall) passes shorter sim arrays; the reference arrays are cut to match."""
+    (T, 29) rad/s; ``phase`` (T,) 0 blend in, 1 clip, 2 blend out; ``sim_xy``, ``ref_xy``
+    (T, 2) m, horizontal pelvis positions in the world frame (without them the base-tracking
+    fields are NaN and the strict criterion fails). A rollout that stopped early (after a fall)
+    passes shorter sim arrays; the reference arrays are cut to match."""
     n = sim_height.shape[0]
     # Properties of the reference itself use all of it, even when the rollout stopped early.
     full_clip = phase == 1
@@ -139,10 +209,34 @@ def evaluate(sim_height: np.ndarray, sim_quat: np.ndarray, sim_q: np.ndarray,
         failed_part = ("blend_in", "clip", "blend_out")[int(phase[idx])]
     gate = REJECT if fallen else (
         CAUTION if start_dev > GATE_START_DEVIATION or rate > GATE_JOINT_RATE else PASS)
+    base = _base_tracking(sim_xy, ref_xy, sim_quat, ref_quat, full_clip, clip, fps, n)
+    tracked_strict = bool(tracked and base["base_error_max"] <= STRICT_BASE_ERROR
+                          and base["heading_error_max"] <= STRICT_HEADING_ERROR)
     return Verdict(
         fallen=fallen, fallen_reason="; ".join(reasons),
         time_of_fall=fall_index / fps if fallen else -1.0, failed_part=failed_part,
         upright=not fallen, tracked=tracked, tracking_error=e,
         min_pelvis_height=float(sim_height.min()), max_tilt=float(tilts.max()),
         max_joint_rate=rate, max_joint_rate_rollout=rate_sim, start_deviation=start_dev,
-        above_export_floor=bool(sim_height.min() >= EXPORT_FLOOR), gate=gate)
+        above_export_floor=bool(sim_height.min() >= EXPORT_FLOOR), gate=gate,
+        tracked_strict=tracked_strict, gate_strict=gate if tracked_strict else REJECT, **base)
+
+
+def _base_tracking(sim_xy: np.ndarray | None, ref_xy: np.ndarray | None, sim_quat: np.ndarray,
+                   ref_quat: np.ndarray, full_clip: np.ndarray, clip: np.ndarray, fps: float,
+                   n: int) -> dict[str, float]:
+    """Base-tracking fields of the verdict. Errors over the ``n`` frames that ran (mean over the
+    clip frames among them); travel asked over the whole clip of the reference, achieved over
+    the clip frames that ran."""
+    nan = float("nan")
+    if sim_xy is None or ref_xy is None:
+        return dict(base_error_mean=nan, base_error_max=nan, heading_error_max=nan,
+                    travel_asked=nan, travel_achieved=nan)
+    err = np.linalg.norm(np.asarray(sim_xy)[:n] - np.asarray(ref_xy)[:n], axis=1)
+    frames = clip if clip.any() else np.ones(n, dtype=bool)
+    ran_clip = np.flatnonzero(clip)
+    return dict(
+        base_error_mean=float(err[frames].mean()), base_error_max=float(err.max()),
+        heading_error_max=float(heading_error(sim_quat, ref_quat[:n]).max()),
+        travel_asked=path_length(np.asarray(ref_xy)[full_clip], fps),
+        travel_achieved=path_length(np.asarray(sim_xy)[:n][ran_clip], fps))

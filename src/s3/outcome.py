@@ -24,6 +24,8 @@ class Outcome:
         gate is REJECT).
     num_candidates, num_retargeters: N of the request and how many retargeters ran per
         candidate, as the reference reported them (0 = unknown).
+    reference_lag: s the policy's own reference clock was behind the rollout's at its end (a
+        controller that paused its reference; 0 for policies that keep the timeline's clock).
     achieved_q (T', 29) rad, achieved_base_pos (T', 3) m, achieved_base_quat (T', 4) wxyz at
         ``fps``: the simulated trajectory, or None when not carried.
     """
@@ -44,6 +46,14 @@ class Outcome:
     fallen_reason: str = ""
     failed_part: str = ""
     time_of_fall: float = -1.0
+    base_error_mean: float = float("nan")
+    base_error_max: float = float("nan")
+    heading_error_max: float = float("nan")
+    travel_asked: float = float("nan")
+    travel_achieved: float = float("nan")
+    tracked_strict: bool = False
+    gate_strict: int = criteria.REJECT
+    reference_lag: float = 0.0
     policy: str = ""
     policy_is_deployment: bool = False
     verifier_id: str = ""
@@ -68,6 +78,15 @@ class Outcome:
         return criteria.GATE_NAMES[self.gate]
 
     @property
+    def gate_strict_name(self) -> str:
+        return criteria.GATE_NAMES[self.gate_strict]
+
+    @property
+    def travel_ratio(self) -> float:
+        """Travel achieved over travel asked (NaN when too little was asked)."""
+        return criteria.travel_ratio(self.travel_asked, self.travel_achieved)
+
+    @property
     def failure_reason(self) -> str:
         """Why this outcome may not be executed ('' if it may)."""
         if self.error:
@@ -84,7 +103,8 @@ def outcome_from_verdict(v: criteria.Verdict, *, request_id: str, candidate_inde
     fields = {name: getattr(v, name) for name in (
         "gate", "upright", "tracked", "tracking_error", "min_pelvis_height", "max_tilt",
         "max_joint_rate", "max_joint_rate_rollout", "start_deviation", "above_export_floor",
-        "fallen_reason", "failed_part", "time_of_fall")}
+        "fallen_reason", "failed_part", "time_of_fall", "base_error_mean", "base_error_max",
+        "heading_error_max", "travel_asked", "travel_achieved", "tracked_strict", "gate_strict")}
     return Outcome(request_id=request_id, candidate_index=candidate_index, retargeter=retargeter,
                    **fields, **extra)
 

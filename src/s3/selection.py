@@ -41,8 +41,19 @@ def paper_rank(o: Outcome) -> Rank:
     return (int(o.gate), e if math.isfinite(e) else math.inf)
 
 
+def strict_rank(o: Outcome) -> Rank:
+    """S3's strict criterion (``s3.criteria`` module doc): (gate_strict, e). A rollout whose
+    base did not follow the reference (or that was not tracked) is REJECT, so a candidate that
+    stands still never wins a walking prompt."""
+    if o.error:
+        return (criteria.REJECT, math.inf)
+    e = float(o.tracking_error)
+    return (int(o.gate_strict), e if math.isfinite(e) else math.inf)
+
+
 CRITERIA: dict[str, Callable[[Outcome], Rank]] = {
     "paper": paper_rank,
+    "strict": strict_rank,
 }
 """Ranking criteria by name; a stricter one is one more entry (level REJECT = not executable)."""
 
@@ -217,3 +228,11 @@ def select(outcomes: Sequence[Outcome], *, request_id: str = "", prompt: str = "
         kinematic_best=(kinematic_best(table, normalizer, retargeter_order)
                         if normalizer is not None else None),
         oracle_any_pass=any(not o.error and o.gate == criteria.PASS for o in table))
+
+
+def choices_by_criterion(outcomes: Sequence[Outcome], retargeters: Sequence[str] = ()
+                         ) -> dict[str, Outcome | None]:
+    """What each criterion of ``CRITERIA`` would choose from ``outcomes`` (None: nothing
+    executable), so a report can show the paper's choice beside the strict one."""
+    return {name: select(outcomes, retargeters=retargeters, criterion=name).chosen
+            for name in CRITERIA}
