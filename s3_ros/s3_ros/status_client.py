@@ -23,7 +23,7 @@ from s3_msgs.srv import GetRequestStatus
 
 STATE_NAMES = {v: k for k, v in vars(RequestStatus).items()
                if k.isupper() and isinstance(v, int)}
-DISCOVERY_S = 2.0  # how long to let DDS discovery fill the graph before listing it
+DISCOVERY_S = 1.0  # at least this long for DDS discovery to fill the graph before listing it
 
 
 def _health(path: str) -> dict[str, dict]:
@@ -57,10 +57,21 @@ class StatusClient(Node):
             rclpy.spin_once(self, timeout_sec=0.05)
         return future.result() if future.done() else None
 
-    def report(self) -> int:
+    def discover(self) -> set[str]:
+        """Names of the nodes in the graph, after waiting for every expected one to appear
+        (discovery of a loaded graph can take seconds) or ``timeout`` s, at least
+        ``DISCOVERY_S``."""
         self.spin_for(DISCOVERY_S)
-        in_graph = {name for name, _ in self.get_node_names_and_namespaces()}
-        in_graph.discard(self.get_name())
+        end = time.monotonic() + self.timeout
+        while True:
+            in_graph = {name for name, _ in self.get_node_names_and_namespaces()}
+            in_graph.discard(self.get_name())
+            if set(self.expected) <= in_graph or time.monotonic() >= end:
+                return in_graph
+            self.spin_for(0.1)
+
+    def report(self) -> int:
+        in_graph = self.discover()
         health = _health(self.health_file)
         print("nodes:")
         for name in self.expected + sorted(in_graph - set(self.expected)):
