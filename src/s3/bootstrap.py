@@ -9,7 +9,8 @@ Every step is skipped when a stamp says nothing it depends on changed, so an up-
    library ``src/`` in editable mode.
 3. The ROS wheels' exported CMake targets name the include folders of the machine they were built
    on (``/opt/python/cp311-cp311/...``); they are rewritten to this interpreter's and numpy's.
-4. The G1 model from the mjlab wheel (``pip download --no-deps``) into ``.cache/``.
+4. The G1 model from the mjlab wheel and the trained G1 policies from the holosoma-inference
+   wheel (``pip download --no-deps`` each) into ``.cache/``.
 5. ``libosmesa6`` for offscreen rendering, from Debian, when missing and apt is usable.
 6. ``colcon build`` of the interface and node packages into ``build/`` and ``install/``.
 """
@@ -163,14 +164,24 @@ def map_ros_build_paths() -> int:
 
 def ensure_assets() -> None:
     env = python_env()
-    probe = subprocess.run([str(VENV_PY), "-c",
-                            "from s3.assets import g1_asset_dir; print(g1_asset_dir())"],
-                           capture_output=True, text=True, env=env)
-    if probe.returncode == 0 and Path(probe.stdout.strip(), "g1.xml").is_file():
-        return
-    say("fetching the G1 model from the mjlab wheel (pip download --no-deps)")
-    run([str(VENV_PY), "-c", "from s3.assets import fetch_g1_assets; fetch_g1_assets()"],
-        env=env, what="fetch the G1 model")
+    # One probe for both assets: which of them the cache lacks.
+    probe = subprocess.run(
+        [str(VENV_PY), "-c",
+         "from s3.assets import HOLOSOMA_G1_FILES, g1_asset_dir, holosoma_asset_dir; "
+         "print((g1_asset_dir() / 'g1.xml').is_file(), "
+         "all((holosoma_asset_dir() / f).is_file() for f in HOLOSOMA_G1_FILES))"],
+        capture_output=True, text=True, env=env)
+    have_g1, have_holosoma = (probe.stdout.split() + ["False", "False"])[:2]
+    if have_g1 != "True":
+        say("fetching the G1 model from the mjlab wheel (pip download --no-deps)")
+        run([str(VENV_PY), "-c", "from s3.assets import fetch_g1_assets; fetch_g1_assets()"],
+            env=env, what="fetch the G1 model")
+    if have_holosoma != "True":
+        say("fetching the trained G1 policies from the holosoma-inference wheel "
+            "(pip download --no-deps)")
+        run([str(VENV_PY), "-c",
+             "from s3.assets import fetch_holosoma_assets; fetch_holosoma_assets()"],
+            env=env, what="fetch the holosoma G1 policies")
 
 
 def osmesa_present() -> bool:

@@ -6,7 +6,7 @@ from s3.g1_model import G1Model
 
 from s3.policies.base import Policy, PolicyError
 
-POLICIES = ("pd", "sonic", "wbc")
+POLICIES = ("pd", "sonic", "wbc", "holosoma_wbt", "holosoma_loco")
 
 
 def make_policy(name: str, sonic_model_dir: str = "", threads: int = 1,
@@ -27,4 +27,10 @@ def make_policy(name: str, sonic_model_dir: str = "", threads: int = 1,
     if name == "wbc":
         from s3.policies.wbc import WBCPolicy
         return WBCPolicy(g1)
+    if name == "holosoma_wbt":
+        from s3.policies.holosoma_wbt import HolosomaTrackerPolicy
+        return HolosomaTrackerPolicy(g1=g1, threads=threads)
+    if name == "holosoma_loco":
+        from s3.policies.holosoma_loco import HolosomaLocoPolicy
+        return HolosomaLocoPolicy(threads=threads)
     raise PolicyError(f"unknown policy {name!r}; known: {', '.join(POLICIES)}")
