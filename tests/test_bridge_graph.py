@@ -137,15 +137,15 @@ class Graph:
         assert self.states[-1].state == BridgeState.ARMED, self.explain("left ARMED after arming")
         return state
 
-    def send_clip(self, ref, request_id, tamper=False):
+    def send_clip(self, ref, request_id, tamper=False, policy="wbc", prompt="a person waves"):
         outcome = Outcome(request_id=request_id, candidate_index=0, retargeter=ref.retargeter,
                           gate=criteria.CAUTION, upright=True, tracked=True,
-                          above_export_floor=True, policy="wbc", policy_is_deployment=True)
+                          above_export_floor=True, policy=policy, policy_is_deployment=True)
         msg = clip_stream_to_message(ref, outcome, 3.0, 2.0)
         outcome.reference_hash = reference_hash(clip_stream_from_message(msg))
         msg.reference_hash = outcome.reference_hash
         self.selection_pub.publish(selection_to_message(SelectionResult(
-            request_id=request_id, prompt="a person waves", criterion="paper", chosen=outcome,
+            request_id=request_id, prompt=prompt, criterion="paper", chosen=outcome,
             reason="test", outcomes=[outcome], num_expected=1)))
         self.spin(0.2)
         if tamper:  # same claimed hash, different motion
@@ -164,12 +164,17 @@ class Graph:
 
 @pytest.fixture(scope="module")
 def graph():
+    yield from bridge_graph("wbc")
+
+
+def bridge_graph(policy: str):
+    """The simulated G1 and a bridge running ``policy``, as a Graph (a generator for a fixture)."""
     out = io.StringIO()
     sim = Launcher([NodeSpec(name="sim_g1", command=["sim_g1"], package="s3_bridge_g1",
                              parameters={"band": True}, ready_timeout=90)], out=out)
     assert sim.start() is None, out.getvalue()
     bridge = Launcher([NodeSpec(name="bridge", command=["bridge"], package="s3_bridge_g1",
-                                parameters={"robot": "sim", "policy": "wbc",
+                                parameters={"robot": "sim", "policy": policy,
                                             "lowstate_timeout": LOWSTATE_TIMEOUT,
                                             "policy_timeout": POLICY_TIMEOUT,
                                             "base_state_timeout": LOWSTATE_TIMEOUT},
