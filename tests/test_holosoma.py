@@ -169,3 +169,19 @@ def test_loco_walks_forward_on_command(loco, g1):
     travel = res.achieved_base_pos[clip[-1], :2] - res.achieved_base_pos[clip[0], :2]
     assert travel[0] > 3.5  # measured 3.90 m in the 10 s clip (0.41 m/s steady)
     assert abs(travel[1]) < 0.6
+
+
+def test_rollouts_do_not_depend_on_batch_composition(loco, tracker, dance, g1):
+    from s3.policies.holosoma_loco import velocity_reference
+    from s3.robot_reference import RobotReference
+    from s3_verifier.rollout import rollout_batch
+    walk = velocity_reference(0.5, 0.0, 0.0, 1.0, g1.nominal_pelvis_height)
+    turn = velocity_reference(0.0, 0.0, 0.5, 1.0, g1.nominal_pelvis_height)
+    alone = rollout_batch(g1, loco, [turn])[0]
+    both = rollout_batch(g1, loco, [walk, turn])[1]
+    np.testing.assert_array_equal(alone.achieved_q, both.achieved_q)
+    part = RobotReference(dance.joint_pos[:50], dance.joint_vel[:50], dance.base_pos[:50],
+                          dance.base_quat[:50])
+    alone = rollout_batch(g1, tracker, [part])[0]
+    both = rollout_batch(g1, tracker, [walk, part])[1]
+    np.testing.assert_array_equal(alone.achieved_q, both.achieved_q)
