@@ -1,9 +1,10 @@
 """Benchmark of Amazon FAR's trained G1 policies (holosoma-inference wheel) in S3's sim (issue 13).
 
-Run: ./s3 bench holosoma [--pictures DIR]
+Run: ./s3 bench holosoma (pictures: python benchmarks/holosoma_bench.py --pictures DIR)
 Dance: the whole-body tracker's embedded clip (131.5 s), rolled out with the verifier's stance
 blends under the trained tracker (PPO file; the FastSAC file's row shows where it breaks) and
-under S3's weight-free ``wbc`` on the same reference: upright, tracked, e (rad, mean joint error
+under S3's weight-free ``wbc`` on the same reference (the trained tracker's observation has
+no base position, so its pelvis drifts open-loop): upright, tracked, e (rad, mean joint error
 over the clip), base error (m, horizontal pelvis, mean / max), heading error max (deg), CPU s
 per rollout. Walk and turn: the locomotion policies (FastSAC, PPO) commanded from a reference
 whose pelvis moves at 0.5 m/s forward, or turns at 0.5 rad/s in place, for 10 s: distance,
@@ -54,6 +55,9 @@ def dance(g1, pictures: Path | None) -> None:
         clip = policy.embedded_reference() if label.endswith("fastsac") else ref
         results[label] = rollout_batch(g1, policy, [clip])[0]
         print(_dance_row(label, results[label]), flush=True)
+    print("holosoma_wbt_fastsac: the FastSAC file (no training config in its metadata) at the "
+          "wheel's action scale 0.25 effort/kp drifts over and falls while holding its "
+          "leading default pose; it is not registered")
     print(f"clip {ref.num_frames} frames, {ref.duration:.1f} s; rollouts include the 3 s "
           "blend-in and 2 s blend-out; base: m horizontal pelvis error, mean over the clip / "
           "max; hd max: deg heading error max; cpu: s CPU per rollout")
