@@ -9,7 +9,9 @@ the MJCF drives ``motor_cmd[i]``). Sources, per column:
 - armature, kp, kd, action scale, default pose: SONIC's deployment (``policy_parameters.hpp``),
   which uses kp = armature * (2 pi 10 Hz)^2 and kd = 2 * 2 * armature * (2 pi 10 Hz); ankle and
   waist roll/pitch are driven by two 5020 motors through a linkage, hence twice the 5020 armature
-  (research/sonic.md, section 4). mjlab's ``g1_constants.py`` gives the same armatures.
+  (research/sonic.md, section 4). mjlab's ``g1_constants.py`` has the same four motor
+  armatures but puts hip pitch on the 7520-14 (0.0102, not SONIC's 7520-22 0.0251), and so do
+  the holosoma policies' gains (``s3.policies.holosoma_onnx``); S3 keeps SONIC's.
 - effort limits: SONIC's sim2sim torque clip, which equals the MJCF ``actuatorfrcrange`` of SONIC's
   model (88 Nm on hip pitch and roll). Where they differ: Unitree's rev_1_0 URDF allows 139 Nm on
   hip roll and SONIC's training used 139 on hip pitch/roll; we take the lower sim2sim value because
@@ -99,7 +101,7 @@ JOINT_UPPER = np.array(
      2.6704, 1.5882, 2.618, 2.0944, 1.97222, 1.61443, 1.61443])
 """(29,) rad, upper joint limits, MuJoCo order."""
 
-# Motor armatures (kg m^2) of SONIC's policy_parameters.hpp (== mjlab's g1_constants.py).
+# Motor armatures (kg m^2) of SONIC's policy_parameters.hpp (mjlab's values, SONIC's assignment).
 _A5020 = 0.003609725
 _A7520_14 = 0.010177520
 _A7520_22 = 0.025101925
