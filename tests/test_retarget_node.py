@@ -129,3 +129,27 @@ def test_parameters_apply_live_or_are_refused(graph):
     assert ok.successful
     cand.publish(candidate("rt4", good, 1))
     wait_for(node, lambda: len([r for r in refs if r.request_id == "rt4"]) == 2)
+
+
+def test_degenerate_skeletons_fail_by_name_and_the_next_candidate_is_retargeted(graph):
+    from s3 import humanml3d as hm
+    from s3_generator.backends import make_backend
+    node, _, cand, statuses, refs, _ = graph
+    good = make_backend("procedural").generate("a person squats", 0).joints
+    spine1 = hm.JOINT_NAMES.index("spine1")
+    on_pelvis = good.copy()
+    on_pelvis[:, spine1] = on_pelvis[:, hm.PELVIS]  # the pelvis frame has no up axis
+    hips = good.copy()
+    hips[:, hm.L_HIP] = hips[:, hm.R_HIP]
+    cand.publish(candidate("rt5", on_pelvis, 0))
+    cand.publish(candidate("rt5", hips, 1))
+    cand.publish(candidate("rt5", good, 2))
+    wait_for(node, lambda: len([r for r in refs if r.request_id == "rt5"]) == 2
+             and len(failures(statuses, "rt5")) == 2)
+    reasons = failures(statuses, "rt5")
+    for index, problem in ((0, "bone pelvis -> spine1 is 0.0 mm long"),
+                           (1, "pelvis frame has no left axis")):
+        assert sorted(m.split(":")[0] for m in reasons[index]) == ["direction", "position"]
+        assert all("degenerate skeleton" in m and problem in m for m in reasons[index]), reasons
+    assert sorted(r.retargeter for r in refs if r.request_id == "rt5") == ["direction", "position"]
+    assert all(r.candidate_index == 2 for r in refs if r.request_id == "rt5")

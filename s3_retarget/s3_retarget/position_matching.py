@@ -81,6 +81,7 @@ from s3.g1_model import G1Model, load_g1
 from s3.humanml3d import MotionClip
 from s3.robot_reference import ROBOT_FPS, RobotReference, joint_velocities
 from s3_retarget.base import Retargeter, RetargetError
+from s3_retarget.source_check import checked_source
 from s3_retarget.robot_to_human import (
     interpolate_cubic,
     interpolate_quaternions,
@@ -243,7 +244,7 @@ class PositionMatchingRetargeter(Retargeter):
 
     def retarget(self, clip: MotionClip) -> RobotReference:
         """The 50 Hz G1 reference of ``clip``; RetargetError names a bad input."""
-        joints = _checked_joints(clip)
+        joints = checked_source(clip)
         targets = self.scaled_targets(joints, clip.fps, clip.ballistic)
         qpos20 = self.solve(targets)
         return self._to_reference(qpos20, clip.fps, targets)
@@ -431,21 +432,6 @@ def root_aligned_distance(robot: np.ndarray, targets: np.ndarray) -> float:
     a = robot[:n] - robot[:n, hm.PELVIS:hm.PELVIS + 1]
     b = targets[:n] - targets[:n, hm.PELVIS:hm.PELVIS + 1]
     return float(np.linalg.norm(a - b, axis=-1).mean())
-
-
-def _checked_joints(clip: MotionClip) -> np.ndarray:
-    """(T, 22, 3) float joints of ``clip``; RetargetError naming what is wrong."""
-    try:
-        joints = np.asarray(clip.joints, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise RetargetError(f"cannot retarget: joints are not numeric ({exc})") from exc
-    try:
-        hm.validate(joints)
-    except ValueError as exc:
-        raise RetargetError(f"cannot retarget: {exc}") from exc
-    if not np.isfinite(clip.fps) or clip.fps <= 0.0:
-        raise RetargetError(f"cannot retarget: frame rate {clip.fps} is not positive")
-    return joints
 
 
 def _triad(left: np.ndarray, up: np.ndarray) -> np.ndarray:
