@@ -10,8 +10,10 @@ The source has joint positions only, so limb *directions* are retargeted:
    length along the source's unit direction: a robot-sized skeleton with human directions.
    The torso and the feet get orientation targets from the source trunk and feet.
 3. mink solves for the 29 joints (base frozen by a constraint) by damped least squares, with a
-   posture task toward the G1's default stance, warm-started from the previous frame (which,
-   with the damping, regularises toward it), inside the joint limits. Targets are refreshed
+   posture task toward the G1's default stance that pulls hard on a limb only while the source
+   limb hangs or stands (so that a standing human starts at the robot's stand while motions
+   are followed; see ``stance_posture_costs``), warm-started from the previous frame (which, with the
+   damping, regularises toward it), inside the joint limits. Targets are refreshed
    from the new anchor positions on each of a few iterations per frame.
 4. The base height is then corrected so that feet in stance touch the floor (and no foot is
    below it), and the result is resampled from 20 to 50 Hz.
@@ -33,8 +35,9 @@ from s3.g1_model import G1Model
 from s3.humanml3d import MotionClip
 from s3.robot_reference import ROBOT_FPS, RobotReference, joint_velocities
 
-from s3_retarget.base import RetargetError, Retargeter
+from s3_retarget.base import Retargeter
 from s3_retarget.contact import ground_base_height, stance_mask
+from s3_retarget.source_check import checked_source
 
 # (anchor robot body, end robot body, source parent joint, source child joint)
 SEGMENTS = (
@@ -56,8 +59,13 @@ class DirectionMatchingConfig:
 
     Attributes:
         limb_cost: position cost of each segment end.
-        contact_cost: cost of holding a stance foot's ankle at its flat-on-the-floor height.  torso_cost: orientation cost of the torso.
+        contact_cost: cost of holding a stance foot's ankle at its flat-on-the-floor height.
+        torso_cost: orientation cost of the torso (5, not 2: with the stance pull on the arms
+            a weaker torso task leans the trunk about 7 deg forward of an upright source).
         foot_cost: orientation cost of each foot.  posture_cost: pull toward the default stance.
+        stance_cost, stance_spread: extra pull of a limb's joints toward the default stance
+            while the source limb hangs (see :func:`stance_posture_costs`); the wrists, which
+            the source does not observe, get it always.
         damping: Levenberg-Marquardt damping of each step (toward the previous frame).
         iterations: IK steps per source frame (targets refreshed each step).
         max_step: rad a joint may move in one IK step.
@@ -66,7 +74,7 @@ class DirectionMatchingConfig:
 
     limb_cost: float = 10.0
     contact_cost: float = 2.0
-    torso_cost: float = 2.0
+    torso_cost: float = 5.0
     foot_cost: float = 1.0
     posture_cost: float = 0.05
     damping: float = 1e-2
@@ -74,6 +82,8 @@ class DirectionMatchingConfig:
     first_frame_iterations: int = 25
     max_step: float = 0.1
     tilt_damping: float = 0.5
+    stance_cost: float = 1.0
+    stance_spread: float = 0.5
 
 
 def _frame(forward: np.ndarray, up: np.ndarray) -> np.ndarray:
@@ -170,13 +180,7 @@ class DirectionMatchingRetargeter(Retargeter):
         self.robot_leg = float(np.mean(self.lengths[[0, 2]] + self.lengths[[1, 3]]))
 
     def retarget(self, clip: MotionClip) -> RobotReference:
-        try:
-            hm.validate(clip.joints)
-        except ValueError as exc:
-            raise RetargetError(f"cannot retarget this candidate: {exc}") from exc
-        if not np.isfinite(clip.fps) or clip.fps <= 0.0:  # it divides times below
-            raise RetargetError(f"cannot retarget: frame rate {clip.fps} is not positive")
-        joints = np.asarray(clip.joints, dtype=np.float64)
+        joints = checked_source(clip)
         q20 = self.solve(joints)
         return finish_reference(self.g1, q20, joints, clip.fps, self.name)
 
@@ -188,6 +192,7 @@ class DirectionMatchingRetargeter(Retargeter):
         pelvis_rot, torso_rot, feet_rot = source_frames(joints, c.tilt_damping)
         dirs = np.stack([joints[:, child] - joints[:, parent] for _, _, parent, child in SEGMENTS], 1)
         dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True)
+        posture_costs = stance_posture_costs(self.g1, dirs, c)
         base = joints[:, hm.PELVIS] * scale
         base[:, 2] = joints[:, hm.PELVIS, 2] * scale
         stance = stance_mask(joints, hm.FPS)
@@ -208,6 +213,7 @@ class DirectionMatchingRetargeter(Retargeter):
             for side, task in enumerate(self.contact_tasks):
                 task.set_position_cost(c.contact_cost if stance[t, side] else 0.0)
             freeze = self.freeze_base_but_height if stance[t].any() else self.freeze_base
+            self.posture.set_cost(posture_costs[t])
             # The first frame starts from the default stance: converge it without the step bound.
             first = t == 0
             for _ in range(c.first_frame_iterations if first else c.iterations):
@@ -229,6 +235,42 @@ class DirectionMatchingRetargeter(Retargeter):
             height_offset = q[2] - base[t, 2]
             out[t] = q
         return out
+
+
+LIMB_SEGMENTS = ((0, 1), (2, 3), (4, 5), (6, 7))
+"""Indices into SEGMENTS of each limb: left leg, right leg, left arm, right arm."""
+LIMB_JOINTS = tuple(
+    tuple(i for i, n in enumerate(g1_spec.JOINT_NAMES) if n.startswith(side) and n.split("_")[1] in parts)
+    for side, parts in (("left_", ("hip", "knee", "ankle")), ("right_", ("hip", "knee", "ankle")),
+                        ("left_", ("shoulder", "elbow", "wrist")), ("right_", ("shoulder", "elbow", "wrist"))))
+"""Indices into g1_spec.JOINT_NAMES of each limb's joints, in LIMB_SEGMENTS order."""
+WRIST_JOINTS = tuple(i for i, n in enumerate(g1_spec.JOINT_NAMES) if "wrist" in n)
+
+
+def stance_posture_costs(g1: G1Model, dirs: np.ndarray, config: DirectionMatchingConfig
+                         ) -> np.ndarray:
+    """(T, nv) mink posture costs per source frame, from (T, 8) unit source segment directions.
+
+    A standing human is not the G1's stand: knees about 10-25 deg and elbows 15-25 deg bent
+    against the stand's 38 and 45 deg, arms closer to the body. Matched directions alone put
+    such a clip's first frame about 0.9 rad (L2) from the stance the controller starts from.
+    So each limb's joints get ``posture_cost + stance_cost * exp(-0.5 * (a / stance_spread)
+    ** 2)``, ``a`` the larger angle of the limb's two source segments from pointing straight
+    down: a hanging arm or a standing leg is drawn to the G1's stand (a posture difference,
+    not motion), while a limb the source raises, swings or folds away keeps the small
+    ``posture_cost`` and follows the source's directions. The wrists, which the source does not
+    observe, get the full pull always; the waist follows the torso task.
+    """
+    c = config
+    away = np.arccos(np.clip(-dirs[..., 2], -1.0, 1.0))  # (T, 8) rad from pointing down
+    per = np.full((dirs.shape[0], g1_spec.NUM_JOINTS), c.posture_cost)
+    for segments, joints in zip(LIMB_SEGMENTS, LIMB_JOINTS):
+        angle = away[:, list(segments)].max(axis=1)
+        per[:, list(joints)] += c.stance_cost * np.exp(-0.5 * (angle / c.stance_spread) ** 2)[:, None]
+    per[:, list(WRIST_JOINTS)] = c.posture_cost + c.stance_cost
+    cost = np.zeros((dirs.shape[0], g1.model.nv))
+    cost[:, g1.dof_adr] = per
+    return cost
 
 
 def finish_reference(g1: G1Model, q_src: np.ndarray, joints: np.ndarray, fps: float,

@@ -7,13 +7,14 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from s3 import g1_spec
+from s3.criteria import GATE_START_DEVIATION
 from s3.g1_model import load_g1
 from s3.humanml3d import MotionClip
 
 from s3_generator.backends import make_backend
 from s3_retarget.base import RetargetError
 from s3_retarget.contact import sole_heights, stance_mask
-from s3_retarget.direction_matching import DirectionMatchingRetargeter
+from s3_retarget.direction_matching import SEGMENTS, DirectionMatchingRetargeter
 from s3_retarget.quality import limb_direction_errors, robot_configurations
 from s3.risk_features import risk_features
 
@@ -53,6 +54,39 @@ def test_limb_directions_match_within_4_degrees(g1, results):
     assert np.concatenate(errors).mean() <= 4.0
     for (name, _, _), e in zip(results, errors):
         assert e.mean() < 8.0, name
+
+
+def moving(joints):
+    """(T, 8) bool: source segments more than 45 deg from pointing down (raised, swung, folded)."""
+    d = np.stack([joints[:, c] - joints[:, p] for _, _, p, c in SEGMENTS], 1)
+    return -d[..., 2] / np.linalg.norm(d, axis=-1) < np.cos(np.radians(45))
+
+
+def test_limbs_the_source_moves_follow_it_within_2_degrees(g1, results):
+    # The stance pull draws hanging arms and standing legs to the G1's stand; it must leave
+    # what the source raises, swings or folds to the source's directions.
+    errors = []
+    for name, clip, ref in results:
+        e = np.degrees(limb_direction_errors(g1, ref, clip.joints, clip.fps))
+        errors.append(e[moving(clip.joints[:e.shape[0]])])
+    assert np.concatenate(errors).mean() < 2.0
+
+
+def test_a_standing_human_starts_within_the_pass_gate(g1, retargeter):
+    gen = make_backend("procedural")
+    clips = [gen.generate("a person stands still", s) for s in range(3)] + [symmetric_standing()]
+    for clip in clips:
+        q0 = retargeter.retarget(clip).joint_pos[0]
+        assert np.linalg.norm(q0 - g1_spec.DEFAULT_STANCE) <= GATE_START_DEVIATION
+        # ... by its own limbs: the knees and elbows bend toward the stand's, not straight.
+        knees, elbows = q0[[3, 9]], q0[[18, 25]]
+        assert np.all(knees > 0.45) and np.all(elbows < 0.9)
+
+
+def test_wrists_the_source_does_not_observe_stay_at_the_stance(results):
+    wrists = [i for i, n in enumerate(g1_spec.JOINT_NAMES) if "wrist" in n]
+    for name, _, ref in results:
+        assert np.abs(ref.joint_pos[:, wrists] - g1_spec.DEFAULT_STANCE[wrists]).max() < 0.05, name
 
 
 def test_limits_smoothness_and_feet(g1, results):
