@@ -56,7 +56,7 @@ def stats(name: str, seconds: list[float], budget_ms: float) -> None:
 def main() -> None:
     g1 = load_g1()
     sim = SimulatedG1(g1, band=True)
-    core = BridgeCore(make_policy("wbc", g1=g1), g1.nominal_pelvis_height,
+    core = BridgeCore(make_policy("wbc", g1=g1), g1,
                       spare_policy=make_policy("wbc", g1=g1))
     policy_ticks, command_ticks, lowcmd_build, lowstate_in = [], [], [], []
     now, ms = 0.0, 0
@@ -139,7 +139,7 @@ def realtime_clip_start(g1, mode: str, switch_interval: float) -> tuple[np.ndarr
     sys.setswitchinterval(switch_interval)
     worker = ThreadPoolExecutor(max_workers=1) if threaded else None
     sim = SimulatedG1(g1, band=True)
-    core = BridgeCore(make_policy("wbc", g1=g1), g1.nominal_pelvis_height,
+    core = BridgeCore(make_policy("wbc", g1=g1), g1,
                       BridgeConfig(arm_duration=0.5), spare_policy=make_policy("wbc", g1=g1),
                       prepare=worker.submit if threaded else prepare_inline)
     ref = wave(g1)

@@ -142,7 +142,8 @@ def test_executed_metrics_measure_what_criteria_measures():
     clip = RobotReference(joint_pos=q_clip, joint_vel=joint_velocities(q_clip, 50.0),
                           base_pos=np.tile([0.0, 0.0, 0.75], (60, 1)),
                           base_quat=np.tile([1.0, 0, 0, 0], (60, 1)), fps=50.0)
-    tl = with_stance_blends(clip, 0.75, 0.4, 0.3)
+    from s3.g1_model import load_g1
+    tl = with_stance_blends(clip, load_g1(), 0.4, 0.3)
     ref = tl.reference
     t = ref.num_frames
     q = ref.joint_pos + rng.normal(scale=0.03, size=(t, 29))

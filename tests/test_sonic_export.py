@@ -19,7 +19,6 @@ from s3.sonic_export import (ExportError, export_session, newest_session, risk_k
 from s3.stance_blend import (BLEND_IN_SECONDS, BLEND_OUT_SECONDS, ExecutedTimeline,
                              with_stance_blends)
 
-STANDING = 0.79  # m; the CLI test uses the G1's own nominal height
 # The G1's joints in IsaacLab (breadth-first) order, written out independently of g1_spec.
 ISAACLAB_NAMES = (
     "left_hip_pitch", "right_hip_pitch", "waist_yaw", "left_hip_roll", "right_hip_roll",
@@ -31,6 +30,12 @@ ISAACLAB_NAMES = (
     "right_wrist_yaw")
 BLEND_IN_FRAMES = int(round(BLEND_IN_SECONDS * 50)) + 1   # blend frames plus the standing frame
 BLEND_OUT_FRAMES = int(round(BLEND_OUT_SECONDS * 50)) + 1
+
+
+@pytest.fixture(scope="module")
+def g1():
+    from s3.g1_model import load_g1
+    return load_g1()
 
 
 def make_reference(frames: int = 40, moving_joint: int | None = None, seed: int = 0
@@ -72,10 +77,10 @@ def test_isaaclab_names_match_g1_spec_order():
 
 @pytest.mark.parametrize("name", ["left_hip_pitch", "waist_yaw", "left_knee", "right_ankle_roll",
                                   "left_elbow", "right_wrist_yaw"])
-def test_a_moving_joint_lands_in_its_isaaclab_column(name):
+def test_a_moving_joint_lands_in_its_isaaclab_column(name, g1):
     mujoco_index = g1_spec.JOINT_NAMES.index(f"{name}_joint")
     ref = make_reference(moving_joint=mujoco_index)
-    tables = to_sonic_arrays(with_stance_blends(ref, STANDING))
+    tables = to_sonic_arrays(with_stance_blends(ref, g1))
     clip = slice(BLEND_IN_FRAMES, BLEND_IN_FRAMES + ref.num_frames)
     for fname in ("joint_pos.csv", "joint_vel.csv"):
         moving = np.flatnonzero(np.ptp(tables[fname][clip], axis=0) > 1e-9)
@@ -92,10 +97,10 @@ def test_every_joint_maps_to_its_isaaclab_column():
             ISAACLAB_NAMES.index(full_name.removesuffix("_joint"))]
 
 
-def test_csv_folder_headers_frames_and_content(tmp_path):
+def test_csv_folder_headers_frames_and_content(tmp_path, g1):
     ref = make_reference(frames=40, moving_joint=18)
     add_clip(tmp_path / "session", "r1", ref=ref)
-    result = export_session(tmp_path / "session", tmp_path / "export", standing_height=STANDING)
+    result = export_session(tmp_path / "session", tmp_path / "export", g1=g1)
     [ex] = result.exported
     folder = tmp_path / "export" / ex.folder
     assert ex.folder == "01_a_person_waves"
@@ -120,7 +125,7 @@ def test_csv_folder_headers_frames_and_content(tmp_path):
     # Row 0 is the default stance standing at the clip's start; the clip rows are the reference.
     stance = g1_spec.to_isaaclab(g1_spec.DEFAULT_STANCE)
     np.testing.assert_allclose(tables["joint_pos.csv"][0], stance, atol=1e-8)
-    assert tables["body_pos.csv"][0, 2] == pytest.approx(STANDING)
+    assert tables["body_pos.csv"][0, 2] == pytest.approx(g1.nominal_pelvis_height)
     clip = slice(BLEND_IN_FRAMES, BLEND_IN_FRAMES + 40)
     np.testing.assert_allclose(tables["joint_pos.csv"][clip], g1_spec.to_isaaclab(ref.joint_pos),
                                atol=1e-8)
@@ -135,13 +140,13 @@ def test_csv_folder_headers_frames_and_content(tmp_path):
     assert "IsaacLab joint order" in info and " 21 left_elbow_joint" in info
 
 
-def test_clips_are_ordered_by_gate_then_tracking_error(tmp_path):
+def test_clips_are_ordered_by_gate_then_tracking_error(tmp_path, g1):
     session = tmp_path / "s"
     add_clip(session, "caution_low_e", seed=1, gate=criteria.CAUTION, tracking_error=0.05)
     add_clip(session, "pass_high_e", seed=2, tracking_error=0.2)
     add_clip(session, "pass_low_e", seed=3, tracking_error=0.1)
     add_clip(session, "pass_nan_e", seed=4, tracking_error=float("nan"))
-    result = export_session(session, tmp_path / "out", standing_height=STANDING)
+    result = export_session(session, tmp_path / "out", g1=g1)
     order = [ex.clip.request_id for ex in result.exported]
     assert order == ["pass_low_e", "pass_high_e", "pass_nan_e", "caution_low_e"]
     assert [ex.rank for ex in result.exported] == [1, 2, 3, 4]
@@ -153,7 +158,7 @@ def test_clips_are_ordered_by_gate_then_tracking_error(tmp_path):
     assert risk_key(result.exported[0].clip) < risk_key(result.exported[-1].clip)
 
 
-def test_refused_clips_are_listed_with_their_reasons(tmp_path):
+def test_refused_clips_are_listed_with_their_reasons(tmp_path, g1):
     session = tmp_path / "s"
     add_clip(session, "good", seed=1)
     add_clip(session, "rejected", seed=2, gate=criteria.REJECT, upright=False,
@@ -167,7 +172,7 @@ def test_refused_clips_are_listed_with_their_reasons(tmp_path):
     add_clip(session, "twice", seed=1)  # the same reference as "good"
     corrupt = add_clip(session, "corrupt", seed=6)
     (corrupt / "clip.json").write_text("{")
-    result = export_session(session, tmp_path / "out", standing_height=STANDING)
+    result = export_session(session, tmp_path / "out", g1=g1)
     assert [ex.clip.request_id for ex in result.exported] == ["good"]
     reasons = {r.clip_dir.name: r.reason for r in result.refused}
     assert reasons["002_rejected"].startswith("gate REJECT: fell (pelvis below 0.25 m) in clip")
@@ -184,40 +189,40 @@ def test_refused_clips_are_listed_with_their_reasons(tmp_path):
         assert f"| {name} |" in md and reason.split(":")[0] in md
 
 
-def test_at_most_max_clips_lowest_risk_kept(tmp_path):
+def test_at_most_max_clips_lowest_risk_kept(tmp_path, g1):
     session = tmp_path / "s"
     for i in range(10):
         add_clip(session, f"r{i}", seed=i, tracking_error=0.3 - 0.01 * i)
-    result = export_session(session, tmp_path / "out", standing_height=STANDING)
+    result = export_session(session, tmp_path / "out", g1=g1)
     assert len(result.exported) == 8
     assert [c.request_id for c in result.left_out] == ["r1", "r0"]  # the two highest e
     assert len([p for p in (tmp_path / "out").iterdir() if p.is_dir()]) == 8
-    small = export_session(session, tmp_path / "out3", max_clips=3, standing_height=STANDING)
+    small = export_session(session, tmp_path / "out3", max_clips=3, g1=g1)
     assert [ex.clip.request_id for ex in small.exported] == ["r9", "r8", "r7"]
     with pytest.raises(ExportError, match="--max must be at least 1"):
-        export_session(session, tmp_path / "out0", max_clips=0, standing_height=STANDING)
+        export_session(session, tmp_path / "out0", max_clips=0, g1=g1)
 
 
-def test_nothing_to_export_is_an_error_naming_why(tmp_path):
+def test_nothing_to_export_is_an_error_naming_why(tmp_path, g1):
     (tmp_path / "empty").mkdir()
     with pytest.raises(ExportError, match="holds no clips"):
-        export_session(tmp_path / "empty", tmp_path / "out", standing_height=STANDING)
+        export_session(tmp_path / "empty", tmp_path / "out", g1=g1)
     add_clip(tmp_path / "bad", "r", gate=criteria.REJECT)
     with pytest.raises(ExportError, match="every clip .* was refused.*001_r: gate REJECT"):
-        export_session(tmp_path / "bad", tmp_path / "out", standing_height=STANDING)
+        export_session(tmp_path / "bad", tmp_path / "out", g1=g1)
     assert not (tmp_path / "out").exists()
 
 
-def test_export_replaces_an_earlier_export_but_not_other_files(tmp_path):
+def test_export_replaces_an_earlier_export_but_not_other_files(tmp_path, g1):
     add_clip(tmp_path / "s", "r1")
-    export_session(tmp_path / "s", tmp_path / "out", standing_height=STANDING)
+    export_session(tmp_path / "s", tmp_path / "out", g1=g1)
     (tmp_path / "out" / "stale.txt").write_text("old")
-    export_session(tmp_path / "s", tmp_path / "out", standing_height=STANDING)
+    export_session(tmp_path / "s", tmp_path / "out", g1=g1)
     assert not (tmp_path / "out" / "stale.txt").exists()
     (tmp_path / "mine").mkdir()
     (tmp_path / "mine" / "notes.txt").write_text("keep")
     with pytest.raises(ExportError, match="not an S3 export"):
-        export_session(tmp_path / "s", tmp_path / "mine", standing_height=STANDING)
+        export_session(tmp_path / "s", tmp_path / "mine", g1=g1)
     assert (tmp_path / "mine" / "notes.txt").read_text() == "keep"
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
 

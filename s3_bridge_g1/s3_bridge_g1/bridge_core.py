@@ -36,6 +36,7 @@ from typing import Callable
 import numpy as np
 
 from s3 import criteria, g1_spec
+from s3.g1_model import G1Model
 from s3.lowlevel import BaseState, LowLevelState, MotorCommands
 from s3.policies.base import Policy
 from s3.robot_reference import RobotReference, heading
@@ -45,7 +46,7 @@ from s3.safety.limits import (CommandError, CommandLimits, clamp_commands, cosin
                               damping_commands, stance_commands, zero_torque_commands)
 from s3.safety.state_machine import Event, SafetyStateMachine, State, Transition
 from s3.safety.watchdog import WatchdogConfig, check_watchdog
-from s3.stance_blend import BLEND_OUT_SECONDS
+from s3.stance_blend import BLEND_OUT_SECONDS, MAX_CLOCK_LAG_SECONDS
 
 from s3_bridge_g1.clip_player import (ClipPlayer, blend_back_timeline, prepared_player,
                                       robot_state)
@@ -149,7 +150,7 @@ class BridgeCore:
     per-robot state, so a reset off the loop needs its own); ``policy`` is the live one first.
     ``prepare``: where policy resets run (see the module doc)."""
 
-    def __init__(self, policy: Policy, standing_height: float,
+    def __init__(self, policy: Policy, g1: G1Model,
                  config: BridgeConfig | None = None, *, spare_policy: Policy,
                  prepare: Preparer = prepare_inline) -> None:
         self.config = config or BridgeConfig()
@@ -165,8 +166,9 @@ class BridgeCore:
         self.pending: Pending | None = None
         self.t_tick = 0.0  # s, the last command tick
         self.sm = SafetyStateMachine()
-        self.player = ClipPlayer(policy, standing_height)
-        self.standing_height = standing_height
+        self.g1 = g1
+        self.player = ClipPlayer(policy, g1)
+        self.standing_height = g1.nominal_pelvis_height
         self.notices: list[Notice] = []
         self.lowstate: LowLevelState | None = None
         self.base: BaseState | None = None
@@ -239,8 +241,8 @@ class BridgeCore:
         """Prepare a new player on the spare policy; it replaces any pending one (the worker
         runs jobs in order, so the newest is the last to touch the spare)."""
         self._drop_pending("superseded")
-        policy, height = self.spare, self.standing_height
-        future = self.prepare(lambda: prepared_player(policy, height, setup))
+        policy, g1 = self.spare, self.g1
+        future = self.prepare(lambda: prepared_player(policy, g1, setup))
         self.pending = Pending(kind, future, now, **details)
 
     def _drop_pending(self, why: str) -> None:
@@ -380,10 +382,10 @@ class BridgeCore:
         if not t.accepted:
             return False, t.reason
         # The clip holds its current frame until the blend back from there is prepared.
-        k, timeline, height = self.player.freeze(), self.player.timeline, self.standing_height
+        k, timeline, g1 = self.player.freeze(), self.player.timeline, self.g1
         blend_out = self.blend_out
         self._submit("cancel", lambda player: player.play(
-            blend_back_timeline(timeline, k, height, blend_out), cancelled=True), self.t_tick)
+            blend_back_timeline(timeline, k, g1, blend_out), cancelled=True), self.t_tick)
         return True, t.reason
 
     # ---------------------------------------------------------------- clips
@@ -588,6 +590,17 @@ class BridgeCore:
         if cancelled:
             self._execution("CANCELLED", "cancelled: blended back to the stance, standing")
         else:
-            self._execution("DONE", "clip executed; standing at the default stance")
+            self._execution("DONE", "clip executed; standing at the default stance"
+                            + _lag_note(self.player))
         self._end_clip()
         self._use(standing)
+
+
+def _lag_note(player: ClipPlayer) -> str:
+    """What a DONE message says about a policy clock that lagged the timeline ("" if none)."""
+    if player.lag <= 0:
+        return ""
+    cut = (f", cut at the {MAX_CLOCK_LAG_SECONDS:.0f} s bound before its clock reached the end"
+           if player.lag_bound_hit else "")
+    return (f" (the policy's reference clock ran {player.reference_lag:.2f} s behind the "
+            f"timeline; played on past its end{cut})")

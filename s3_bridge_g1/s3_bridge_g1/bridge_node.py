@@ -167,7 +167,7 @@ class BridgeNode(LifecycleNode):
                               base_state_timeout=self.base_state_timeout,
                               allow_policy_mismatch=self.allow_mismatch)
         self.worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="bridge-prepare")
-        self.core = BridgeCore(policy, g1.nominal_pelvis_height, config, spare_policy=spare,
+        self.core = BridgeCore(policy, g1, config, spare_policy=spare,
                                prepare=self.worker.submit)
         self.lowcmd_pub = self.create_publisher(LowCmd, "lowcmd", ROBOT_QOS)
         self._robot_io = [

@@ -1,7 +1,9 @@
 """Plays clips through a deployment policy on the verifier's timeline (pure, no rclpy).
 
-The verifier's rollout (s3_verifier.rollout) executes ``with_stance_blends(clip, standing
-height, blend_in, blend_out)`` at 50 Hz: policy tick k tracks timeline frame k. The player does
+The verifier's rollout (s3_verifier.rollout) executes ``with_stance_blends(clip, g1, blend_in,
+blend_out)`` at 50 Hz: policy tick k is given timeline frame k, and a policy whose reference
+clock lags (``Policy.reference_lag``) is given frames past the timeline's end until its clock
+has reached the end, for at most ``s3.stance_blend.MAX_CLOCK_LAG_SECONDS``. The player does
 the same against live robot state, with the clip re-anchored (``s3.robot_reference.anchored``)
 to where the robot stands and faces when it starts, so clips chain. Between clips the policy
 tracks a standing reference (the default stance where the robot stands). A cancel replaces
@@ -11,8 +13,8 @@ Resetting a policy on a timeline is slow (wbc precomputes the reference's kinema
 for the standing reference, ~50-100 ms for a clip on this machine), so the bridge prepares
 the next player (:func:`prepared_player`, with a second policy instance) off its command loop
 and swaps the whole player in at a policy tick. Meanwhile the live player keeps commanding:
-``freeze`` holds its current frame (a cancel being prepared), and past its last frame it
-repeats that frame (the stance a clip ends in) until the swap.
+``freeze`` holds its current frame (a cancel being prepared), and once finished it repeats
+its last frame (the stance a clip ends in) until the swap.
 """
 
 from __future__ import annotations
@@ -23,10 +25,11 @@ from typing import Callable
 import numpy as np
 
 from s3 import g1_spec
+from s3.g1_model import G1Model
 from s3.lowlevel import BaseState, LowLevelState
 from s3.policies.base import Policy, PolicyCommand, RobotState
 from s3.robot_reference import ROBOT_FPS, RobotReference, anchored
-from s3.stance_blend import PHASES, ExecutedTimeline, with_stance_blends
+from s3.stance_blend import MAX_CLOCK_LAG_SECONDS, PHASES, ExecutedTimeline, with_stance_blends
 
 STANDING_FRAMES = 60
 """Frames of the standing reference (longer than SONIC's 45-frame look-ahead)."""
@@ -61,13 +64,12 @@ def standing_reference(pelvis_xy: tuple[float, float] | np.ndarray, yaw: float,
 
 
 def clip_timeline(clip: RobotReference, pelvis_xy: tuple[float, float] | np.ndarray, yaw: float,
-                  standing_height: float, blend_in: float, blend_out: float) -> ExecutedTimeline:
+                  g1: G1Model, blend_in: float, blend_out: float) -> ExecutedTimeline:
     """``clip`` anchored at the robot's pose with its stance blends (the verifier's timeline)."""
-    return with_stance_blends(anchored(clip, pelvis_xy, yaw), standing_height, blend_in,
-                              blend_out)
+    return with_stance_blends(anchored(clip, pelvis_xy, yaw), g1, blend_in, blend_out)
 
 
-def blend_back_timeline(timeline: ExecutedTimeline, frame: int, standing_height: float,
+def blend_back_timeline(timeline: ExecutedTimeline, frame: int, g1: G1Model,
                         blend_out: float) -> ExecutedTimeline:
     """Frame ``frame`` of ``timeline``, then a blend from it to the stance over ``blend_out`` s
     (what a cancel plays)."""
@@ -76,13 +78,14 @@ def blend_back_timeline(timeline: ExecutedTimeline, frame: int, standing_height:
     here = RobotReference(joint_pos=ref.joint_pos[k:k + 1], joint_vel=ref.joint_vel[k:k + 1],
                           base_pos=ref.base_pos[k:k + 1], base_quat=ref.base_quat[k:k + 1],
                           fps=ref.fps, retargeter=ref.retargeter, note=ref.note)
-    return with_stance_blends(here, standing_height, 0.0, blend_out)
+    return with_stance_blends(here, g1, 0.0, blend_out)
 
 
 @dataclass
 class Tick:
-    """One policy tick: the command (29,) each, the timeline frame it tracked (-1 standing), and
-    whether that was the timeline's last frame."""
+    """One policy tick: the command (29,) each, the timeline frame it was given (-1 standing;
+    past the timeline's last frame while the policy's reference clock lags), and whether the
+    policy's clock has now tracked the timeline's last frame (or lagged the longest allowed)."""
 
     command: PolicyCommand
     frame: int
@@ -92,11 +95,15 @@ class Tick:
 class ClipPlayer:
     """Feeds ``policy`` the standing reference or a clip's timeline, one frame per tick."""
 
-    def __init__(self, policy: Policy, standing_height: float) -> None:
+    def __init__(self, policy: Policy, g1: G1Model) -> None:
         self.policy = policy
-        self.standing_height = standing_height
+        self.g1 = g1
+        self.standing_height = g1.nominal_pelvis_height
         self.timeline: ExecutedTimeline | None = None
         self.frame = 0
+        self.lag = 0          # frames the policy's reference clock is behind ``frame``
+        self.finished = False
+        self.lag_bound_hit = False
         self.cancelled = False
         self.frozen = False
 
@@ -112,63 +119,82 @@ class ClipPlayer:
         k = min(self.frame, self.timeline.reference.num_frames - 1)
         return PHASES[int(self.timeline.phase[k])]
 
+    @property
+    def reference_lag(self) -> float:
+        """s, how far the policy's reference clock is behind the timeline's (as the rollout's
+        ``reference_lag``)."""
+        return self.lag / (self.timeline.reference.fps if self.timeline is not None else ROBOT_FPS)
+
     def stand(self, pelvis_xy: tuple[float, float] | np.ndarray, yaw: float) -> None:
         """Track the default stance where the robot is (resets the policy)."""
         self.timeline = None
-        self.frame = 0
-        self.cancelled = False
-        self.frozen = False
+        self._restart(cancelled=False)
         self.policy.reset([standing_reference(pelvis_xy, yaw, self.standing_height)])
 
     def play(self, timeline: ExecutedTimeline, cancelled: bool = False) -> ExecutedTimeline:
         """Play ``timeline`` from its first frame (resets the policy)."""
         self.timeline = timeline
-        self.frame = 0
-        self.cancelled = cancelled
-        self.frozen = False
+        self._restart(cancelled)
         self.policy.reset([timeline.reference])
         return timeline
 
     def start(self, clip: RobotReference, pelvis_xy: tuple[float, float] | np.ndarray,
               yaw: float, blend_in: float, blend_out: float) -> ExecutedTimeline:
         """Play ``clip`` with its stance blends, anchored at the robot's pose (resets the policy)."""
-        return self.play(clip_timeline(clip, pelvis_xy, yaw, self.standing_height, blend_in,
-                                       blend_out))
+        return self.play(clip_timeline(clip, pelvis_xy, yaw, self.g1, blend_in, blend_out))
 
     def cancel(self, blend_out: float) -> None:
         """Blend from the current frame back to the stance over ``blend_out`` s, starting now
         (resets the policy)."""
         if self.timeline is None:
             return
-        self.play(blend_back_timeline(self.timeline, self.frame, self.standing_height,
-                                      blend_out), cancelled=True)
+        self.play(blend_back_timeline(self.timeline, self.tracked_frame(), self.g1, blend_out),
+                  cancelled=True)
+
+    def tracked_frame(self) -> int:
+        """The timeline frame the policy's next tick tracks (its clock: ``frame`` - lag)."""
+        n = self.timeline.reference.num_frames if self.timeline is not None else 1
+        return min(max(self.frame - self.lag, 0), n - 1)
 
     def freeze(self) -> int:
-        """Hold the current frame (the next one to track) from now on; returns it."""
-        if self.timeline is not None:
-            self.frame = min(self.frame, self.timeline.reference.num_frames - 1)
+        """Hold the current frame from now on; returns the timeline frame the policy tracks
+        (where a cancel blends back from)."""
         self.frozen = True
-        return self.frame
+        return self.tracked_frame()
 
     def tick(self, state: RobotState) -> Tick:
-        """One 50 Hz policy tick on ``state`` (B = 1). ``finished`` once the last frame was
-        tracked; past it (or frozen) the frame repeats."""
+        """One 50 Hz policy tick on ``state`` (B = 1). ``finished`` once the policy's clock has
+        tracked the last frame (as the rollout ends); then (or frozen) the frame repeats."""
         if self.timeline is None:
             command = self.policy.act(state, np.zeros(1, dtype=np.int64))
             return Tick(_row(command), -1, False)
         n = self.timeline.reference.num_frames
-        k = min(self.frame, n - 1)
+        k = self.frame - 1 if self.finished else self.frame  # finished: the last one repeats
         command = self.policy.act(state, np.full(1, k, dtype=np.int64))
-        if not self.frozen:
+        self.lag = int(self.policy.reference_lag(1)[0])
+        if not self.frozen and not self.finished:
             self.frame += 1
-        return Tick(_row(command), k, self.frame >= n)
+            bound = n + int(round(MAX_CLOCK_LAG_SECONDS * self.timeline.reference.fps))
+            # The rollout's end test, for the tick that would come next.
+            if self.frame - self.lag >= n or self.frame >= bound:
+                self.finished = True
+                self.lag_bound_hit = self.frame - self.lag < n
+        return Tick(_row(command), k, self.finished)
+
+    def _restart(self, cancelled: bool) -> None:
+        self.frame = 0
+        self.lag = 0
+        self.finished = False
+        self.lag_bound_hit = False
+        self.cancelled = cancelled
+        self.frozen = False
 
 
-def prepared_player(policy: Policy, standing_height: float,
+def prepared_player(policy: Policy, g1: G1Model,
                     setup: Callable[[ClipPlayer], object]) -> ClipPlayer:
     """A new player on ``policy`` (not the live one), after ``setup(player)`` (``stand``,
     ``play`` or ``start``: the slow policy reset). Runs on the bridge's preparation thread."""
-    player = ClipPlayer(policy, standing_height)
+    player = ClipPlayer(policy, g1)
     setup(player)
     return player
 

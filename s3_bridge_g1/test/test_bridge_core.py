@@ -2,7 +2,9 @@
 the verifier's tracking reproduced, the safety reactions, and every kind of bad input."""
 
 import dataclasses
+import sys
 from concurrent.futures import Future
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,11 +18,15 @@ from s3.robot_reference import RobotReference, joint_velocities, reference_hash
 from s3.safety.inputs import ClipClaim, SelectionChoice
 from s3.safety.state_machine import State
 from s3.safety.watchdog import WatchdogConfig
+from s3.stance_blend import MAX_CLOCK_LAG_SECONDS
 
 from s3_bridge_g1.bridge_core import (BridgeConfig, BridgeCore, clock_refusal, default_clock,
                                       policy_refusal, prepare_inline)
 from s3_bridge_g1.clip_player import ClipPlayer, robot_state
 from s3_bridge_g1.sim_g1 import SimulatedG1
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tests" / "helpers"))
+from pausing_policy import PausingPolicy  # noqa: E402
 
 J = {n: i for i, n in enumerate(g1_spec.JOINT_NAMES)}
 
@@ -97,7 +103,7 @@ class Rig:
         self.sim = SimulatedG1(g1, band=band)
         cfg = BridgeConfig(**config)
         live, spare = policies or (make_policy(policy, g1=g1), make_policy(policy, g1=g1))
-        self.core = BridgeCore(live, g1.nominal_pelvis_height, cfg, spare_policy=spare,
+        self.core = BridgeCore(live, g1, cfg, spare_policy=spare,
                                prepare=prepare)
         self.now = 0.0
         self.ms = 0
@@ -180,7 +186,7 @@ def test_player_reproduces_the_verifier_rollout(g1):
     expected = rollout_batch(g1, make_policy("wbc", g1=g1), [ref])[0]
     sim = SimulatedG1(g1, band=False)
     g1.reset_to_stance(sim.data, pelvis_xy=(0.0, 0.0), yaw=0.0)
-    player = ClipPlayer(make_policy("wbc", g1=g1), g1.nominal_pelvis_height)
+    player = ClipPlayer(make_policy("wbc", g1=g1), g1)
     timeline = player.start(ref, (0.0, 0.0), 0.0, 3.0, 2.0)
     q, pos, quat = [], [], []
     while True:
@@ -478,11 +484,11 @@ def test_policy_needing_the_base_is_refused_on_a_real_robot(g1):
     assert policy_refusal(make_policy("pd"), "real") == ""
     assert "expected one of" in policy_refusal(None, "moon")
     with pytest.raises(ValueError, match="real G1 does not measure"):
-        BridgeCore(make_policy("wbc", g1=g1), 0.75, BridgeConfig(robot="real"),
+        BridgeCore(make_policy("wbc", g1=g1), g1, BridgeConfig(robot="real"),
                    spare_policy=make_policy("wbc", g1=g1))
     pd = make_policy("pd")
     with pytest.raises(ValueError, match="second instance"):
-        BridgeCore(pd, 0.75, spare_policy=pd)
+        BridgeCore(pd, g1, spare_policy=pd)
 
 
 def test_commands_obey_limits_all_along(g1):
@@ -722,12 +728,12 @@ def test_wall_clock_paces_the_clip_by_the_wall_as_before(g1):
 def test_robot_clock_default_per_robot_and_bad_clock_refused(g1):
     assert default_clock("sim") == "robot" and default_clock("real") == "wall"
     pd = make_policy("pd")
-    assert BridgeCore(pd, 0.75, spare_policy=make_policy("pd")).clock == "robot"
-    assert BridgeCore(pd, 0.75, BridgeConfig(robot="real"),
+    assert BridgeCore(pd, g1, spare_policy=make_policy("pd")).clock == "robot"
+    assert BridgeCore(pd, g1, BridgeConfig(robot="real"),
                       spare_policy=make_policy("pd")).clock == "wall"
     assert "expected one of wall, robot" in clock_refusal("sim-time")
     with pytest.raises(ValueError, match="parameter clock is 'sim-time'"):
-        BridgeCore(pd, 0.75, BridgeConfig(clock="sim-time"), spare_policy=make_policy("pd"))
+        BridgeCore(pd, g1, BridgeConfig(clock="sim-time"), spare_policy=make_policy("pd"))
 
 
 def test_robot_clock_a_robot_at_a_third_of_real_time_is_not_a_missed_tick(g1):
@@ -762,3 +768,60 @@ def test_robot_clock_across_the_uint32_tick_wrap_around(g1):
     ticks = rig.policy_ticks(1.0)
     assert rig.core.state == State.ARMED and len(ticks) == 50
     assert np.all(np.diff(ticks) == 20)
+
+
+def _play_to_the_end(g1, policy, ref):
+    """Ticks a player on ``ref`` (blends 3 s and 2 s) until it says finished; the ticks."""
+    sim = SimulatedG1(g1, band=True)
+    state = robot_state(sim.state(), base_of(sim.data), g1.nominal_pelvis_height)
+    player = ClipPlayer(policy, g1)
+    player.start(ref, (0.0, 0.0), 0.0, 3.0, 2.0)
+    ticks = []
+    while not ticks or not ticks[-1].finished:
+        ticks.append(player.tick(state))
+        assert len(ticks) < 10_000
+    return player, ticks
+
+
+def test_player_runs_a_lagging_clock_to_the_end_as_the_rollout_did(g1):
+    from s3_verifier.rollout import rollout_batch
+    ref = wave(g1)
+    judged_policy = PausingPolicy(40)
+    judged = rollout_batch(g1, judged_policy, [ref], stop_after_fall=False)[0]
+    policy = PausingPolicy(40)
+    player, ticks = _play_to_the_end(g1, policy, ref)
+    n = player.timeline.reference.num_frames
+    # The frames the verifier gave the policy, past the timeline's end while its clock lagged.
+    assert policy.given[0] == judged_policy.given[0] == list(range(n + 40))
+    assert len(ticks) == judged.achieved_q.shape[0] == judged.timeline.reference.num_frames
+    assert policy.tracked[0][-1] == n - 1
+    assert player.reference_lag == judged.reference_lag == pytest.approx(0.8)
+    assert not player.lag_bound_hit and player.phase == "blend_out"
+    player.tick(robot_state(SimulatedG1(g1).state(), None, g1.nominal_pelvis_height))
+    assert policy.given[0][-1] == n + 39  # finished: the last frame repeats
+
+
+def test_player_stops_a_clock_that_never_catches_up_at_the_bound(g1):
+    policy = PausingPolicy(10 ** 6)
+    player, ticks = _play_to_the_end(g1, policy, wave(g1))
+    n = player.timeline.reference.num_frames
+    assert len(ticks) == n + int(round(MAX_CLOCK_LAG_SECONDS * 50)) and player.lag_bound_hit
+
+
+def test_bridge_streams_until_a_lagging_clock_finished_and_says_so(g1):
+    rig = Rig(g1, policies=(PausingPolicy(40), PausingPolicy(40)))   # band on: the clock is tested
+    rig.run(0.05)
+    assert rig.core.arm(rig.now)[0]
+    rig.run(3.0)
+    assert rig.core.state == State.ARMED
+    ref = wave(g1)
+    rig.start(ref, *verified(ref, policy="pausing"))
+    live = rig.core.player.policy
+    n = rig.core.player.timeline.reference.num_frames
+    rig.run((n + 20) / 50.0)
+    assert rig.core.state == State.STREAMING  # the nominal end passed; the clock is behind
+    rig.run(2.0, until=lambda: rig.core.state != State.STREAMING)
+    assert rig.core.state == State.ARMED
+    assert live.tracked[0][-1] == n - 1 and max(live.given[0]) == n + 39
+    [done] = [e for e in rig.executions() if e[1] == "DONE"]
+    assert "reference clock ran 0.80 s behind the timeline; played on past its end" in done[2]

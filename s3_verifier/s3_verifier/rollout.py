@@ -6,6 +6,15 @@ as the bridge will stream it. The policy runs at 50 Hz (one batched call per tic
 robots); the explicit PD (``s3.pd_control``) applies its command at every 200 Hz physics step.
 A robot that falls hard (pelvis below 0.25 m or tilt above 60 degrees) stops there; the verdict
 is computed on what ran.
+
+A policy may pause its reference clock (``Policy.reference_lag``: ``wbc`` holds a lift-off back
+until the robot's weight is on the other foot). The rollout then does not stop at the timeline's
+nominal end: it keeps simulating, giving the policy frames past the end (the final stance), until
+the policy's clock has tracked the timeline's last frame, for at most
+``s3.stance_blend.MAX_CLOCK_LAG_SECONDS`` beyond the end (``lag_bound_hit`` says when that cut
+it short). Simulated frame k is judged against timeline frame k, the timeline held on its final
+stance past its end (``s3.stance_blend.held_to``): the clock the operator sees, so a paused
+controller is judged behind, and the bridge executes exactly these frames with the same policy.
 """
 
 from __future__ import annotations
@@ -20,7 +29,8 @@ from s3 import criteria
 from s3.g1_model import G1Model
 from s3.pd_control import PDCommand, pd_torque
 from s3.robot_reference import RobotReference
-from s3.stance_blend import ExecutedTimeline, with_stance_blends
+from s3.stance_blend import (MAX_CLOCK_LAG_SECONDS, ExecutedTimeline, held_to,
+                             with_stance_blends)
 
 from s3.policies.base import Policy, RobotState
 
@@ -30,7 +40,12 @@ class RolloutResult:
     """One rollout: the verdict, what was simulated, and what it cost.
 
     achieved_q: (T', 29) rad, achieved_base_pos (T', 3) m, achieved_base_quat (T', 4) wxyz,
-    one row per control frame (T' < T when the robot fell and the rollout stopped).
+    one row per control frame (T' < T when the robot fell and the rollout stopped; T' > T when
+    the policy's reference clock lagged and the rollout ran on). ``timeline``: the executed
+    timeline as judged, held on its final stance to T' frames when T' > T.
+    ``reference_lag``: s the policy's reference clock is behind the rollout's at the end (0 for
+    policies without a private clock); ``lag_bound_hit``: the rollout stopped
+    ``MAX_CLOCK_LAG_SECONDS`` after the timeline's end with the policy's clock still short of it.
     """
 
     verdict: criteria.Verdict
@@ -40,6 +55,8 @@ class RolloutResult:
     achieved_base_pos: np.ndarray
     achieved_base_quat: np.ndarray
     cpu_seconds: float
+    reference_lag: float = 0.0
+    lag_bound_hit: bool = False
 
 
 def _state(g1: G1Model, datas: list[mujoco.MjData]) -> RobotState:
@@ -54,7 +71,7 @@ def rollout_batch(g1: G1Model, policy: Policy, references: list[RobotReference],
                   stop_after_fall: bool = True) -> list[RolloutResult]:
     """Roll out ``references`` in lockstep under ``policy``; one result per reference."""
     t0 = time.process_time()
-    timelines = [with_stance_blends(r, g1.nominal_pelvis_height) for r in references]
+    timelines = [with_stance_blends(r, g1) for r in references]
     refs = [tl.reference for tl in timelines]
     if any(abs(r.fps * g1.dt * round(1.0 / (r.fps * g1.dt)) - 1.0) > 1e-9 for r in refs):
         raise ValueError("reference rate must divide the physics rate (50 Hz on 200 Hz)")
@@ -67,17 +84,23 @@ def rollout_batch(g1: G1Model, policy: Policy, references: list[RobotReference],
         datas.append(d)
     policy.reset(refs)
     b = len(refs)
-    horizon = max(r.num_frames for r in refs)
-    q_log = [np.zeros((r.num_frames, 29)) for r in refs]
-    qd_log = [np.zeros((r.num_frames, 29)) for r in refs]
-    pos_log = [np.zeros((r.num_frames, 3)) for r in refs]
-    quat_log = [np.zeros((r.num_frames, 4)) for r in refs]
-    length = [r.num_frames for r in refs]
+    frames = np.array([r.num_frames for r in refs])
+    bound = frames + np.array([int(round(MAX_CLOCK_LAG_SECONDS * r.fps)) for r in refs])
+    q_log = [np.zeros((n, 29)) for n in bound]
+    qd_log = [np.zeros((n, 29)) for n in bound]
+    pos_log = [np.zeros((n, 3)) for n in bound]
+    quat_log = [np.zeros((n, 4)) for n in bound]
+    length = bound.copy()
+    lag = np.zeros(b, dtype=np.int64)
+    bound_hit = np.zeros(b, dtype=bool)
     active = np.ones(b, dtype=bool)
-    for k in range(horizon):
-        for i in range(b):
-            if active[i] and k >= refs[i].num_frames:
+    for k in range(int(bound.max()) + 1):
+        for i in np.flatnonzero(active):
+            # Tick k would track frame k - lag: past the last one, the clock has finished.
+            if k - lag[i] >= frames[i] or k >= bound[i]:
                 active[i] = False
+                length[i] = k
+                bound_hit[i] = k - lag[i] < frames[i]
         if not active.any():
             break
         state = _state(g1, datas)
@@ -94,6 +117,7 @@ def rollout_batch(g1: G1Model, policy: Policy, references: list[RobotReference],
         if not active.any():
             break
         command = policy.act(state, np.full(b, k, dtype=np.int64))
+        lag = np.asarray(policy.reference_lag(b), dtype=np.int64)
         for i in np.flatnonzero(active):
             d = datas[i]
             cmd = PDCommand(q_target=command.q_target[i], dq_target=command.dq_target[i],
@@ -106,14 +130,18 @@ def rollout_batch(g1: G1Model, policy: Policy, references: list[RobotReference],
                 length[i] = k + 1
     cpu = (time.process_time() - t0) / max(b, 1)
     results = []
-    for i, (tl, r) in enumerate(zip(timelines, refs)):
-        n = length[i]
+    for i, tl in enumerate(timelines):
+        n = int(length[i])
+        judged = held_to(tl, n)
+        r = judged.reference
         verdict = criteria.evaluate(
             sim_height=pos_log[i][:n, 2], sim_quat=quat_log[i][:n], sim_q=q_log[i][:n],
             ref_height=r.base_pos[:, 2], ref_quat=r.base_quat, ref_q=r.joint_pos,
-            ref_qdot=r.joint_vel, phase=tl.phase, fps=r.fps, sim_qdot=qd_log[i][:n],
+            ref_qdot=r.joint_vel, phase=judged.phase, fps=r.fps, sim_qdot=qd_log[i][:n],
             sim_xy=pos_log[i][:n, :2], ref_xy=r.base_pos[:, :2])
-        results.append(RolloutResult(verdict=verdict, policy=policy.name, timeline=tl,
+        results.append(RolloutResult(verdict=verdict, policy=policy.name, timeline=judged,
                                      achieved_q=q_log[i][:n], achieved_base_pos=pos_log[i][:n],
-                                     achieved_base_quat=quat_log[i][:n], cpu_seconds=cpu))
+                                     achieved_base_quat=quat_log[i][:n], cpu_seconds=cpu,
+                                     reference_lag=float(lag[i]) / r.fps,
+                                     lag_bound_hit=bool(bound_hit[i])))
     return results

@@ -1,11 +1,15 @@
-"""Rollouts: the executed timeline with stance blends, determinism, lockstep batching."""
+"""Rollouts: the executed timeline with stance blends, determinism, lockstep batching, and a
+policy whose reference clock lags simulated until its clock has reached the end (bounded)."""
+
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from s3 import g1_spec
 from s3.g1_model import load_g1
-from s3.stance_blend import with_stance_blends
+from s3.stance_blend import MAX_CLOCK_LAG_SECONDS, held_to, with_stance_blends
 
 from s3_generator.backends import make_backend
 from s3_retarget.direction_matching import DirectionMatchingRetargeter
@@ -13,6 +17,9 @@ from s3.policies.base import PolicyError
 from s3.policies.pd import PDPolicy
 from s3.policies.registry import make_policy
 from s3_verifier.rollout import rollout_batch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tests" / "helpers"))
+from pausing_policy import PausingPolicy  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +36,7 @@ def refs(g1):
 
 def test_timeline_blends_in_and_out_of_the_stance(g1, refs):
     ref = refs[0]
-    tl = with_stance_blends(ref, g1.nominal_pelvis_height)
+    tl = with_stance_blends(ref, g1)
     full = tl.reference
     assert full.num_frames == ref.num_frames + 151 + 101
     assert list(np.unique(tl.phase)) == [0, 1, 2] and tl.clip_frames().sum() == ref.num_frames
@@ -78,3 +85,46 @@ def test_unavailable_policies_say_why(name, message):
 def test_every_policy_is_named_in_its_results(g1, refs):
     policy = make_policy("wbc", g1=g1)
     assert rollout_batch(g1, policy, refs[:1])[0].policy == "wbc"
+
+
+def test_a_policy_without_a_private_clock_ends_at_the_timeline_end(g1, refs):
+    result = rollout_batch(g1, PDPolicy(), refs[:1], stop_after_fall=False)[0]
+    n = with_stance_blends(refs[0], g1).reference.num_frames
+    assert result.achieved_q.shape[0] == result.timeline.reference.num_frames == n
+    assert result.reference_lag == 0.0 and not result.lag_bound_hit
+
+
+def test_a_lagging_clock_is_simulated_to_the_end_and_judged_on_the_timeline(g1, refs):
+    policy = PausingPolicy(30)
+    result = rollout_batch(g1, policy, refs[:1], stop_after_fall=False)[0]
+    tl = with_stance_blends(refs[0], g1)
+    n = tl.reference.num_frames
+    assert result.achieved_q.shape[0] == n + 30
+    assert result.reference_lag == pytest.approx(30 / 50.0) and not result.lag_bound_hit
+    # Every timeline frame was tracked, the last one at the last tick.
+    assert policy.tracked[0][-1] == n - 1 and sorted(set(policy.tracked[0])) == list(range(n))
+    assert policy.given[0] == list(range(n + 30))
+    # Judged against the timeline held on its final stance, phase blend-out.
+    judged = result.timeline
+    assert judged.reference.num_frames == n + 30 and (judged.phase[n:] == 2).all()
+    np.testing.assert_array_equal(judged.reference.joint_pos,
+                                  held_to(tl, n + 30).reference.joint_pos)
+
+
+def test_a_clock_that_never_catches_up_stops_at_the_bound_and_says_so(g1, refs):
+    policy = PausingPolicy(10 ** 6, at=200)   # paused from frame 200 on, for good
+    result = rollout_batch(g1, policy, refs[:1], stop_after_fall=False)[0]
+    n = with_stance_blends(refs[0], g1).reference.num_frames
+    extra = int(round(MAX_CLOCK_LAG_SECONDS * 50))
+    assert result.achieved_q.shape[0] == n + extra
+    assert result.lag_bound_hit and policy.tracked[0][-1] == 200
+    assert result.reference_lag == pytest.approx((n + extra - 200) / 50.0)
+
+
+def test_lagging_clocks_in_lockstep_equal_one_at_a_time(g1, refs):
+    pauses = [40, 5]
+    batch = rollout_batch(g1, PausingPolicy(pauses), refs, stop_after_fall=False)
+    for ref, pause, together in zip(refs, pauses, batch):
+        alone = rollout_batch(g1, PausingPolicy(pause), [ref], stop_after_fall=False)[0]
+        assert np.array_equal(alone.achieved_q, together.achieved_q)
+        assert alone.reference_lag == together.reference_lag == pause / 50.0

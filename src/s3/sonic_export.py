@@ -16,8 +16,8 @@ motions from a folder with one sub-folder per clip (research/sonic.md section 5.
   IsaacLab joint order, value ranges.
 
 The rows are the executed timeline, stance blends included: exactly what the verifier rolled
-out and the bridge would stream (:func:`s3.stance_blend.with_stance_blends` from the G1's
-nominal standing pelvis height), so T = blend-in + clip + blend-out frames.
+out and the bridge would stream (:func:`s3.stance_blend.with_stance_blends` on the G1 model,
+soles on the floor through the blends), so T = blend-in + clip + blend-out frames.
 
 Every clip is re-screened at export (:func:`refusal_reason`): a rollout error, gate REJECT,
 the export floor not met, a reference that is not 50 Hz, differs from the one verified (hash),
@@ -42,6 +42,7 @@ import numpy as np
 
 from s3 import criteria, g1_spec
 from s3.errors import S3Error
+from s3.g1_model import G1Model, load_g1
 from s3.robot_reference import reference_hash
 from s3.session_log import (SessionClip, SkippedClip, json_safe, outcome_to_json,
                             read_session_contents, safe_name)
@@ -358,10 +359,10 @@ def _install(tmp: Path, out_dir: Path) -> None:
 
 
 def export_session(session_dir: Path, out_dir: Path, *, max_clips: int = MAX_CLIPS,
-                   standing_height: float | None = None) -> ExportResult:
+                   g1: G1Model | None = None) -> ExportResult:
     """Export up to ``max_clips`` clips of ``session_dir`` to ``out_dir`` (see the module doc).
 
-    ``standing_height`` m, pelvis height of the default stance; None computes the G1's nominal
+    ``g1``: the robot model the blends are computed on (the verifier's); None loads the default
     one (:func:`s3.g1_model.load_g1`) once. The export is built under a hidden name beside
     ``out_dir`` and renamed into place; an earlier S3 export in ``out_dir`` is replaced.
 
@@ -381,18 +382,17 @@ def export_session(session_dir: Path, out_dir: Path, *, max_clips: int = MAX_CLI
         reasons = "; ".join(f"{r.clip_dir.name}: {r.reason}" for r in refused)
         raise ExportError(f"every clip of session {session_dir} was refused, nothing exported "
                           f"({reasons})")
-    if standing_height is None:
-        from s3.g1_model import load_g1
-        standing_height = float(load_g1().nominal_pelvis_height)
+    if g1 is None:
+        g1 = load_g1()
     result = ExportResult(out_dir=out_dir, session_dir=session_dir,
-                          standing_height=float(standing_height), refused=refused,
+                          standing_height=float(g1.nominal_pelvis_height), refused=refused,
                           left_out=left_out)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.writing-", dir=out_dir.parent))
     try:
         for rank, clip in enumerate(chosen, start=1):
-            timeline = with_stance_blends(clip.reference, result.standing_height,
-                                          BLEND_IN_SECONDS, BLEND_OUT_SECONDS)
+            timeline = with_stance_blends(clip.reference, g1, BLEND_IN_SECONDS,
+                                          BLEND_OUT_SECONDS)
             name = _clip_folder_name(rank, clip)
             write_sonic_clip(tmp / name, name, clip, timeline, result.standing_height)
             result.exported.append(ExportedClip(rank, name, clip, *_phase_counts(timeline)))

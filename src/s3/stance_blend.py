@@ -1,20 +1,41 @@
 """The clip as the robot executes it: a cosine blend in from the standing pose, the clip, and a
 cosine blend back. The verifier simulates exactly this and the bridge streams exactly this.
+
+The blends interpolate joints, horizontal pelvis position and pelvis orientation between the
+default stance and the clip's first (last) frame. The pelvis height is not interpolated: joints
+blended linearly change the legs' vertical reach non-linearly, and a linear height sank the soles
+up to 4.8 cm into the floor on real captures (CMU 111_10, 16_27): the whole-body controller saw
+no stance foot at frame 0 and the robot dropped to its knees. Instead, per blend frame,
+the pelvis height is the one that puts the lowest sole point (forward kinematics of the G1's
+foot collision geometry) at the clearance interpolated between the two ends' clearances: zero
+at the stance (it stands on the floor), the clip's own at its end. So the blends are continuous
+with the clip and never put a sole deeper than the clip's first or last frame does.
+
+A policy whose reference clock lags the timeline (it paused, see
+``s3.policies.base.Policy.reference_lag``) is given frames past the timeline's end until its
+clock has reached the end, for at most ``MAX_CLOCK_LAG_SECONDS``; those frames repeat the final
+stance (:func:`held_to`), so the verifier judges and the bridge executes the same frames.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from s3 import g1_spec
+from s3.g1_model import G1Model
 from s3.robot_reference import RobotReference, joint_velocities
 
 BLEND_IN_SECONDS = 3.0
 BLEND_OUT_SECONDS = 2.0
 PHASES = ("blend_in", "clip", "blend_out")
+MAX_CLOCK_LAG_SECONDS = 5.0
+"""s, the longest a policy's reference clock may lag the timeline at its end: the rollout and the
+bridge keep running (on the final stance) until the clock has reached the end, at most this
+long beyond it. Above the 3.3 s ``wbc`` lags on the benchmark suite's 0.5 m/s walk."""
 
 
 @dataclass
@@ -29,6 +50,26 @@ class ExecutedTimeline:
         return self.phase == 1
 
 
+def sole_clearance(g1: G1Model, joint_pos: np.ndarray, base_pos: np.ndarray,
+                   base_quat: np.ndarray) -> np.ndarray:
+    """(T,) m, height above the floor of the lowest sole point (both feet's collision geoms;
+    negative: below the floor) of the poses joint_pos (T, 29) rad, base_pos (T, 3) m,
+    base_quat (T, 4) w, x, y, z."""
+    model = g1.model
+    data = mujoco.MjData(model)
+    fromto = np.zeros(6)
+    geoms = [g for side in g1.foot_geom_ids for g in side]
+    out = np.zeros(joint_pos.shape[0])
+    for k in range(joint_pos.shape[0]):
+        data.qpos[0:3] = base_pos[k]
+        data.qpos[3:7] = base_quat[k]
+        data.qpos[g1.qpos_adr] = joint_pos[k]
+        mujoco.mj_kinematics(model, data)
+        out[k] = min(mujoco.mj_geomDistance(model, data, g, g1.floor_geom_id, 10.0, fromto)
+                     for g in geoms)
+    return out
+
+
 def _yaw_quat(quat_wxyz: np.ndarray) -> np.ndarray:
     yaw = Rotation.from_quat(quat_wxyz, scalar_first=True).as_euler("ZYX")[0]
     return Rotation.from_euler("Z", yaw).as_quat(scalar_first=True)
@@ -40,29 +81,42 @@ def _cosine(n: int) -> np.ndarray:
     return 0.5 - 0.5 * np.cos(np.pi * u)
 
 
-def with_stance_blends(ref: RobotReference, standing_height: float,
+def _blend(g1: G1Model, q0: np.ndarray, q1: np.ndarray, p0: np.ndarray, p1: np.ndarray,
+           r0: np.ndarray, r1: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """n frames strictly between pose 0 and pose 1 (joints (29,) rad, pelvis (3,) m and (4,)
+    wxyz): joints and horizontal pelvis linear, orientation slerped, all on the cosine profile;
+    pelvis height such that the lowest sole point is at the clearance interpolated between the
+    two poses'. Returns (n, 29), (n, 3), (n, 4)."""
+    w = _cosine(n)[:, None]
+    slerp = Slerp([0.0, 1.0], Rotation.from_quat(np.stack([r0, r1]), scalar_first=True))
+    q = q0 + (q1 - q0) * w
+    p = p0 + (p1 - p0) * w
+    r = slerp(w[:, 0]).as_quat(scalar_first=True)
+    ends = sole_clearance(g1, np.stack([q0, q1]), np.stack([p0, p1]), np.stack([r0, r1]))
+    wanted = ends[0] + (ends[1] - ends[0]) * w[:, 0]
+    p[:, 2] += wanted - sole_clearance(g1, q, p, r)  # clearance moves 1:1 with pelvis height
+    return q, p, r
+
+
+def with_stance_blends(ref: RobotReference, g1: G1Model,
                        blend_in: float = BLEND_IN_SECONDS, blend_out: float = BLEND_OUT_SECONDS
                        ) -> ExecutedTimeline:
-    """``ref`` preceded by a blend from the default stance (standing at the clip's first base
-    position, ``standing_height`` m, heading of its first frame) and followed by a blend back to
-    the default stance under its last frame."""
+    """``ref`` preceded by a blend from the default stance (standing on the floor at the clip's
+    first base position, ``g1.nominal_pelvis_height`` m, heading of its first frame) and
+    followed by a blend back to the default stance under its last frame; blend soles as the
+    module docstring says."""
     fps = ref.fps
     n_in, n_out = int(round(blend_in * fps)), int(round(blend_out * fps))
     parts_q, parts_p, parts_r, phases = [], [], [], []
-
-    def blend(q0, q1, p0, p1, r0, r1, n):
-        w = _cosine(n)[:, None]
-        slerp = Slerp([0.0, 1.0], Rotation.from_quat(np.stack([r0, r1]), scalar_first=True))
-        return (q0 + (q1 - q0) * w, p0 + (p1 - p0) * w,
-                slerp(w[:, 0]).as_quat(scalar_first=True))
-
-    stand_start = np.array([ref.base_pos[0, 0], ref.base_pos[0, 1], standing_height])
-    stand_end = np.array([ref.base_pos[-1, 0], ref.base_pos[-1, 1], standing_height])
+    height = g1.nominal_pelvis_height
+    stance = np.asarray(g1_spec.DEFAULT_STANCE, dtype=float)
+    stand_start = np.array([ref.base_pos[0, 0], ref.base_pos[0, 1], height])
+    stand_end = np.array([ref.base_pos[-1, 0], ref.base_pos[-1, 1], height])
     yaw0, yaw1 = _yaw_quat(ref.base_quat[0]), _yaw_quat(ref.base_quat[-1])
     if n_in:
-        q, p, r = blend(g1_spec.DEFAULT_STANCE, ref.joint_pos[0], stand_start, ref.base_pos[0],
-                        yaw0, ref.base_quat[0], n_in)
-        parts_q += [g1_spec.DEFAULT_STANCE[None], q]
+        q, p, r = _blend(g1, stance, ref.joint_pos[0], stand_start, ref.base_pos[0], yaw0,
+                         ref.base_quat[0], n_in)
+        parts_q += [stance[None], q]
         parts_p += [stand_start[None], p]
         parts_r += [yaw0[None], r]
         phases.append(np.zeros(n_in + 1, dtype=np.int64))
@@ -71,9 +125,9 @@ def with_stance_blends(ref: RobotReference, standing_height: float,
     parts_r.append(ref.base_quat)
     phases.append(np.ones(ref.num_frames, dtype=np.int64))
     if n_out:
-        q, p, r = blend(ref.joint_pos[-1], g1_spec.DEFAULT_STANCE, ref.base_pos[-1], stand_end,
-                        ref.base_quat[-1], yaw1, n_out)
-        parts_q += [q, g1_spec.DEFAULT_STANCE[None]]
+        q, p, r = _blend(g1, ref.joint_pos[-1], stance, ref.base_pos[-1], stand_end,
+                         ref.base_quat[-1], yaw1, n_out)
+        parts_q += [q, stance[None]]
         parts_p += [p, stand_end[None]]
         parts_r += [r, yaw1[None]]
         phases.append(np.full(n_out + 1, 2, dtype=np.int64))
@@ -87,3 +141,23 @@ def with_stance_blends(ref: RobotReference, standing_height: float,
                           base_pos=np.concatenate(parts_p), base_quat=quats, fps=fps,
                           retargeter=ref.retargeter, note=ref.note)
     return ExecutedTimeline(full, np.concatenate(phases))
+
+
+def held_to(timeline: ExecutedTimeline, num_frames: int) -> ExecutedTimeline:
+    """``timeline`` lengthened to ``num_frames`` by repeating its last frame at rest (phase
+    blend_out): what a policy whose reference clock lags is given past the end. A timeline
+    already that long is returned as it is."""
+    ref = timeline.reference
+    extra = num_frames - ref.num_frames
+    if extra <= 0:
+        return timeline
+
+    def hold(a: np.ndarray) -> np.ndarray:
+        return np.concatenate([a, np.repeat(a[-1:], extra, axis=0)])
+
+    joint_vel = np.concatenate([ref.joint_vel, np.zeros((extra, ref.joint_vel.shape[1]))])
+    held = RobotReference(joint_pos=hold(ref.joint_pos), joint_vel=joint_vel,
+                          base_pos=hold(ref.base_pos), base_quat=hold(ref.base_quat), fps=ref.fps,
+                          retargeter=ref.retargeter, note=ref.note)
+    phase = np.concatenate([timeline.phase, np.full(extra, 2, dtype=np.int64)])
+    return ExecutedTimeline(held, phase)

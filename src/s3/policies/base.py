@@ -3,7 +3,7 @@
 A rollout runs B references in lockstep. Each 50 Hz tick it hands the policy the robots' states
 and the reference timelines with the current frame index, and gets PD targets, gains and
 feed-forward torques back; the physics applies them (``s3.pd_control``) at 200 Hz until the
-next tick.
+next tick. A policy with a private reference clock says how far it lags (``reference_lag``).
 """
 
 from __future__ import annotations
@@ -67,3 +67,12 @@ class Policy(abc.ABC):
     @abc.abstractmethod
     def act(self, state: RobotState, frame: np.ndarray) -> PolicyCommand:
         """Commands for this tick; ``frame`` (B,) int is each robot's current reference frame."""
+
+    def reference_lag(self, robots: int) -> np.ndarray:
+        """(robots,) int, frames each robot's reference clock is behind the frames ``act`` is
+        given: its next tick tracks reference frame ``frame - lag``. A policy that pauses its
+        clock (``wbc`` while a lift-off is held back) has a positive lag; the rollout and the
+        bridge then go on giving it frames past the timeline's end (the final stance) until its
+        clock has reached the end (``s3.stance_blend.MAX_CLOCK_LAG_SECONDS`` at most). Zeros
+        here: a policy that tracks the frame it is given."""
+        return np.zeros(robots, dtype=np.int64)

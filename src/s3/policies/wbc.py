@@ -46,7 +46,7 @@ support the CoP is projected onto the stance sole polygon (``cop_hull_single``).
 
 Contacts: a foot-contact schedule is derived once, at ``reset``, from the reference (forward
 kinematics of every reference frame: a foot is in contact where its lowest sole point is within
-``contact_height`` of the reference's ground and it moves slower than ``contact_speed``); in the
+``contact_height`` of the floor (z = 0) and it moves slower than ``contact_speed``); in the
 simulation a foot is a stance foot when the schedule says so AND it actually touches (or is
 within ``touch_margin`` of) the floor. Lift-off gate: a foot the schedule releases stays planted
 while the other foot has not landed, or while the DCM is not yet well inside the other foot's
@@ -227,7 +227,7 @@ class _RefKinematics:
     anchor_vel: np.ndarray   # (T, 2) its rate
     load: np.ndarray         # (T, 2) previewed share of the weight on each foot (sums to 1)
     com_vel: np.ndarray      # (T, 3) reference CoM velocity
-    ground: float            # reference's ground height
+    ground: float            # m, height of the floor the reference stands on (the scene's plane)
     qdd: np.ndarray          # (T, 29) joint accelerations
 
 
@@ -351,6 +351,13 @@ class WBCPolicy(Policy):
         """(B,) int, ticks per robot whose QP failed and fell back to PD."""
         return np.array([r.infeasible for r in self._robots], dtype=np.int64)
 
+    def reference_lag(self, robots: int) -> np.ndarray:
+        """(B,) int, frames each robot's reference clock has paused so far (``max_pause``)."""
+        if robots != len(self._robots):
+            raise ValueError(f"reference_lag asked for {robots} robots; the policy tracks "
+                             f"{len(self._robots)}")
+        return np.array([r.delay for r in self._robots], dtype=np.int64)
+
     # ------------------------------------------------------------------ reset
     def reset(self, references: list[RobotReference]) -> None:
         self._robots = [_Robot(data=mujoco.MjData(self.g1.model), ref=r, kin=self._kinematics(r))
@@ -380,7 +387,10 @@ class WBCPolicy(Policy):
                 pts = d.xpos[b] + self._corners[s] @ rot.T
                 sole_min[k, s] = pts[:, 2].min()
                 corners_xy[k, s] = pts[:, :2].mean(axis=0)
-        ground = float(sole_min.min())
+        # The reference lives in S3's world, whose floor is the scene's plane: a minimum over
+        # the whole timeline let one sunk frame (a blend, a kneel) lift every other frame's
+        # feet off the "ground", so frame 0 of a standing start had no stance foot.
+        ground = float(m.geom_pos[g1.floor_geom_id, 2])
         foot_vel = np.gradient(foot_pos, 1.0 / ref.fps, axis=0) if t > 1 else np.zeros_like(foot_pos)
         speed = np.linalg.norm(foot_vel, axis=2)
         contact = (sole_min - ground < cfg.contact_height) & (speed < cfg.contact_speed)

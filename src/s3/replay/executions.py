@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from s3.errors import S3Error
+from s3.g1_model import G1Model, load_g1
 from s3.record import bag_reader
 from s3.record.bag_reader import RecordedMessage
 from s3.replay.align import (STALE_STATE_NS, Alignment, ExecutedMetrics, align_clip,
@@ -29,9 +30,6 @@ from s3.stance_blend import with_stance_blends
 EXECUTING, DONE, FAILED, CANCELLED = 5, 10, 11, 12
 TERMINAL = {DONE: "DONE", FAILED: "FAILED", CANCELLED: "CANCELLED"}
 TOPICS = ("/s3/execution", "/s3/clip", "/s3/selection", "/s3/requests", "/lowcmd", "/lowstate")
-JOINTS_ONLY_HEIGHT = 0.75
-"""m, standing height for the timeline: only its joints and phases are used, which the height
-(and the bridge's anchoring on the ground) leave unchanged."""
 
 
 class ReplayError(S3Error):
@@ -118,8 +116,12 @@ def _chosen_outcome(selection: Any, clip: Any) -> Any | None:
     return (exact or matches or [None])[0]
 
 
-def read_executions(path: Path) -> list[ExecutedClip]:
-    """Every clip the log shows executing (an EXECUTING status on /s3/execution), in order."""
+def read_executions(path: Path, g1: G1Model | None = None) -> list[ExecutedClip]:
+    """Every clip the log shows executing (an EXECUTING status on /s3/execution), in order.
+
+    ``g1``: the model the bridge's timeline (stance blends) is rebuilt on; None loads the
+    default one when a clip needs it. Only the timeline's joints and phases are used, which the
+    model's pelvis heights leave unchanged."""
     path = Path(path)
     topics = _by_topic(path)
     decoder = SchemaDecoder.for_log(path)
@@ -173,7 +175,8 @@ def read_executions(path: Path) -> list[ExecutedClip]:
         except ReplayDecodeError as exc:
             item.problem = str(exc)
             continue
-        timeline = with_stance_blends(reference, JOINTS_ONLY_HEIGHT, float(clip.blend_in_duration),
+        g1 = g1 or load_g1()
+        timeline = with_stance_blends(reference, g1, float(clip.blend_in_duration),
                                       float(clip.blend_out_duration))
         item.phase, item.fps = timeline.phase, reference.fps
         item.reference = timeline.reference
