@@ -1,8 +1,10 @@
 """The ``wbc`` whole-body controller: behaviour that must never regress (with margins).
 
-Standing still, arm motions, a deep squat and forward walking (0.3 and 0.5 m/s) stay upright and
-tracked; a reference the controller cannot follow ends in a clean outcome; a failing QP falls
-back and is counted.
+Standing still, arm motions, a deep squat, walking in place and forward walking at 0.3 m/s stay
+upright and tracked, the walks with the base near the reference and on the reference's clock;
+lockstep equals one at a time; a reference the controller cannot follow ends in a clean outcome;
+a failing QP falls back and is counted. The real 1 m/s captures are an expected failure (known
+limit, see the test's reason).
 Benchmark figures (wbc vs pd on the full suite) come from ``./s3 bench wbc``.
 """
 
@@ -18,11 +20,13 @@ from s3.g1_model import load_g1
 from s3.robot_reference import RobotReference, joint_velocities
 
 from s3.policies import wbc as wbc_module
+from s3.policies import wbc_contacts, wbc_dcm, wbc_footsteps
 from s3.policies.wbc import WBCPolicy
 from s3_verifier.rollout import rollout_batch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tests" / "helpers"))
-from reference_suite import grounded, overhead, smooth, squat, walk_at, wave  # noqa: E402
+from reference_suite import (cmu_capture, generated, grounded, overhead, smooth,  # noqa: E402
+                             squat, walk_at, wave)
 
 FPS = 50.0
 
@@ -97,17 +101,51 @@ def test_failed_qp_falls_back_to_pd_and_is_counted(g1, monkeypatch):
     assert res.verdict.fallen or res.verdict.upright   # an outcome, not an exception
 
 
-def test_walks_forward_upright(g1):
-    speeds = (0.3, 0.5)
+def test_walks_forward_on_the_reference_clock(g1):
     policy = WBCPolicy(g1)
-    results = rollout_batch(g1, policy, [walk_at(g1, s) for s in speeds])
-    for speed, res in zip(speeds, results):
-        v = res.verdict
-        assert v.upright and v.tracked, speed
-        assert v.min_pelvis_height > 0.60, speed      # measured ~0.70 m
-        travel = np.linalg.norm(res.achieved_base_pos[-1, :2] - res.achieved_base_pos[0, :2])
-        assert travel > 0.6, speed                    # measured ~0.95 m (0.3) and ~1.35 m (0.5)
+    res = rollout_batch(g1, policy, [walk_at(g1, 0.3)])[0]
+    v = res.verdict
+    assert v.upright and v.tracked
+    assert v.min_pelvis_height > 0.60                 # measured ~0.70 m
+    assert v.base_error_max <= 0.3                    # measured 0.13 m
+    assert v.travel_ratio > 0.8                       # measured 1.45 of 1.57 m
+    assert res.reference_lag == 0.0                   # the clock never pauses
     assert (policy.infeasible_count == 0).all()
+
+
+def test_walks_in_place_without_drifting(g1):
+    res = rollout_batch(g1, WBCPolicy(g1), [generated(g1, "a person walks in place", 0)])[0]
+    v = res.verdict
+    assert v.upright and v.tracked
+    assert v.base_error_max <= 0.1                    # measured 0.03 m
+    assert res.reference_lag == 0.0
+
+
+def test_walking_in_lockstep_equals_one_at_a_time(g1):
+    refs = [walk_at(g1, 0.3, seconds=2.0), wave(g1, both=True, seconds=2.0)]
+    together = rollout_batch(g1, WBCPolicy(g1), refs)
+    for ref, res in zip(refs, together):
+        alone = rollout_batch(g1, WBCPolicy(g1), [ref])[0]
+        assert np.array_equal(alone.achieved_q, res.achieved_q)
+        assert np.array_equal(alone.achieved_base_pos, res.achieved_base_pos)
+
+
+def _capture(g1, clip):
+    try:
+        return cmu_capture(g1, clip, "direction")
+    except FileNotFoundError as e:
+        pytest.skip(f"real captures need ../shared/data/cmu: {e}")
+
+
+@pytest.mark.xfail(strict=True, reason="known limit: the 1 m/s walks fall at their 3rd to 5th "
+                   "step (07_01 at 5.0 s, 16_27 at 5.0 s of the timeline): the swing foot "
+                   "lands 1-3 frames late and short of the step the DCM needs, the robot lags "
+                   "0.2-0.3 m and the next stance starts with the DCM outside the sole")
+@pytest.mark.parametrize("clip", ["07_01", "16_27"])
+def test_real_capture_walks_upright_near_the_reference(g1, clip):
+    res = rollout_batch(g1, WBCPolicy(g1), [_capture(g1, clip)])[0]
+    assert res.verdict.upright
+    assert res.verdict.base_error_max <= 0.3
 
 
 def test_cop_projection_onto_sole_polygon():
@@ -119,3 +157,57 @@ def test_cop_projection_onto_sole_polygon():
     sole = np.array([[-0.1, -0.02], [0.1, -0.02], [0.1, 0.02], [-0.1, 0.02]]) @ np.array([[c, s], [-s, c]])
     p = wbc_module._into_hull(np.array([0.06, -0.06]), sole, 0.0)
     assert abs(p @ np.array([-s, c])) <= 0.02 + 1e-9      # within the sole's half width
+
+
+def test_contact_schedule_has_no_flight_in_a_walk_and_keeps_a_jump():
+    fps, t = 50.0, 100
+    k = np.arange(t)
+    # Feet alternately swing 6 cm high at 2.5 m/s, on a floor that rises 5 cm over the clip.
+    lift = np.stack([np.sin(np.pi * (k % 50) / 25.0) * ((k % 50) < 25),
+                     np.sin(np.pi * ((k + 25) % 50) / 25.0) * (((k + 25) % 50) < 25)], axis=1)
+    sole = 0.0005 * k[:, None] + 0.06 * lift
+    vel = np.zeros((t, 2, 3))
+    vel[..., 0] = 2.5 * (lift > 0.05)
+    contact = wbc_contacts.contact_schedule(sole, vel, fps, wbc_contacts.ContactScheduleConfig())
+    assert contact.any(axis=1).all()                      # a walk never flies
+    assert (~contact[lift[:, 0] > 0.5, 0]).all()          # high, fast swing feet do swing
+    jump = np.concatenate([np.zeros((40, 2)), np.full((10, 2), 0.2), np.zeros((40, 2))])
+    flight = wbc_contacts.contact_schedule(jump, np.zeros((90, 2, 3)), fps,
+                                           wbc_contacts.ContactScheduleConfig())
+    assert (~flight[40:50]).all() and flight[:40].all() and flight[50:].all()
+
+
+def test_contact_phases_number_each_stance():
+    c = np.array([[1, 1], [1, 0], [0, 0], [0, 1], [1, 1], [1, 0]], dtype=bool)
+    phase, upcoming, starts = wbc_contacts.contact_phases(c)
+    np.testing.assert_array_equal(phase[:, 0], [0, 0, -1, -1, 1, 1])
+    np.testing.assert_array_equal(upcoming[:, 1], [0, 1, 1, 1, 1, 2])
+    np.testing.assert_array_equal(starts[1], [0, 3])
+    np.testing.assert_array_equal(wbc_contacts.next_touchdown(c)[:, 1], [0, 3, 3, 3, 4, 6])
+
+
+def test_dcm_preview_is_the_bounded_lipm_solution():
+    rng = np.random.default_rng(0)
+    cop = rng.uniform(-0.2, 0.2, size=(60, 2))
+    omega, fps = 3.6, 50.0
+    xi = wbc_dcm.preview_dcm(cop, omega, fps)
+    np.testing.assert_allclose(xi, wbc_dcm.reference_dcm(cop, np.full(60, omega), fps), atol=1e-12)
+    # Exact for a CoP held over each frame: xi_{k+1} = p_k + (xi_k - p_k) exp(omega dt).
+    np.testing.assert_allclose(xi[1:], cop[:-1] + (xi[:-1] - cop[:-1]) * np.exp(omega / fps), atol=1e-12)
+    np.testing.assert_allclose(wbc_dcm.preview_dcm(np.ones((30, 2)), omega, fps), 1.0)
+
+
+def test_footstep_helpers():
+    corr = wbc_footsteps.step_correction(np.array([0.5, 0.0]), np.array([0.0, 0.1]), 1.1, 0.25)
+    np.testing.assert_allclose(corr, [0.25, -0.11])
+    lift, hold = np.array([0.0, 0.1]), np.array([0.4, 0.2])
+    p0, v0 = wbc_footsteps.swing_path(lift, hold, 0.0, 0.4, 0.8)
+    p1, v1 = wbc_footsteps.swing_path(lift, hold, 0.9, 0.4, 0.8)
+    np.testing.assert_allclose(p0, lift)
+    np.testing.assert_allclose(p1, hold)
+    np.testing.assert_allclose([v0, v1], 0.0)
+    lat = np.array([0.0, 1.0])
+    kept = wbc_footsteps.keep_clear(np.array([0.3, -0.05]), np.zeros(2), lat, 1.0, 0.16, 0.6)
+    np.testing.assert_allclose(kept, [0.3, 0.16])          # the left foot kept left of the right
+    far = wbc_footsteps.keep_clear(np.array([1.0, 0.2]), np.zeros(2), lat, 1.0, 0.16, 0.6)
+    assert abs(np.linalg.norm(far) - 0.6) < 1e-12

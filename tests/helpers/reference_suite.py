@@ -8,6 +8,8 @@ a mean forward speed and cut to 5 s. All 50 Hz, deterministic.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
@@ -150,3 +152,34 @@ def suite(g1: G1Model) -> list[tuple[str, RobotReference]]:
         ("turn in place 90", generated(g1, "a person turns left", 0)),
         ("small jump", generated(g1, "a person does a small jump", 0)),
     ]
+
+
+CMU_DIR = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "cmu"
+CMU_CLIPS = ("07_01", "09_01", "13_32", "16_27", "111_10", "111_37")
+
+
+def cmu_capture(g1: G1Model, clip: str, method: str = "direction") -> RobotReference:
+    """A real CMU capture (``../shared/data/cmu/<clip>.bvh``) through the file backend and a
+    retargeter (``method``: "direction" or "position" matching).
+
+    Raises:
+        FileNotFoundError: the shared data is not there (tests skip on it).
+    """
+    from s3_generator.backends.file import FileBackend
+    if not (CMU_DIR / f"{clip}.bvh").is_file():
+        raise FileNotFoundError(f"{CMU_DIR / (clip + '.bvh')} is absent (the shared CMU data)")
+    motion = FileBackend(CMU_DIR).generate(f"{clip}.bvh", 0)
+    if method == "direction":
+        from s3_retarget.direction_matching import DirectionMatchingRetargeter
+        return DirectionMatchingRetargeter(g1).retarget(motion)
+    if method == "position":
+        from s3_retarget.position_matching import PositionMatchingRetargeter
+        return PositionMatchingRetargeter(g1).retarget(motion)
+    raise ValueError(f"unknown retargeting method {method!r}: 'direction' or 'position'")
+
+
+def procedural(g1: G1Model) -> list[tuple[str, RobotReference]]:
+    """Procedural locomotion candidates (circle walk, jumps, side steps, a turn-around)."""
+    captions = ("walks in a circle", "jumps forward", "steps sideways to the left",
+                "walks forward and turns around", "jumps up and down")
+    return [(c, generated(g1, f"a person {c}", 0)) for c in captions]

@@ -72,13 +72,15 @@ from dataclasses import dataclass, field
 import daqp
 import mujoco
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from s3 import g1_spec
 from s3.g1_model import G1Model, load_g1
 from s3.robot_reference import RobotReference
 
 from s3.policies.base import Policy, PolicyCommand, RobotState
+from s3.policies import wbc_dcm, wbc_footsteps
+from s3.policies.wbc_contacts import (ContactScheduleConfig, contact_phases, contact_schedule,
+                                      local_ground, next_touchdown)
 
 _LEGS = np.arange(0, 12)
 _UPPER = np.arange(12, 29)
@@ -159,6 +161,30 @@ class WBCConfig:
             correction, at most max_step_shift m per axis).
         landing_depth, landing_speed: m, m/s; a swing foot the schedule says is down but that
             does not touch yet is sent this far below its reference, at least this fast.
+        planner: True: locomotion on the reference's own clock (``wbc_dcm``, ``wbc_footsteps``):
+            the horizontal CoM follows the reference's DCM trajectory (previewed from the CoP
+            of its contact schedule, world frame) through the CoP p_ref + (1 + dcm_gain) e,
+            each swing lands on the reference's foothold moved by the predicted DCM error, and
+            neither the lift-off gate nor the clock pause is used. False: the older design
+            (weight-share CoM target, capture steps, lift-off gate, clock pause).
+        schedule: thresholds of the contact schedule (``wbc_contacts``); None: the older
+            schedule (``contact_height`` over the lowest sole of the clip, ``contact_speed``).
+        step_gain_dcm: footstep correction per m of DCM error predicted at touchdown
+            (dimensionless; 1 keeps the error, above 1 also removes it over the step).
+        max_step_correction: m, bound of that correction per horizontal axis.
+        max_reach: m, a swing target stays within this of the stance foot (horizontally).
+        offset_decay: the planner follows the reference relative to the robot's stance feet (the
+            offset of the stance feet from the reference's, m, moves the DCM target, the CoP
+            reference and the footholds); each step removes this fraction of that offset
+            (dimensionless per step), so the base converges back onto the reference's path.
+        preview: s, horizon of the DCM preview over the planned footholds.
+        swing_arrive: the swing foot is over its foothold at this fraction of the swing
+            (dimensionless), then only comes down.
+        swing_lead: s, the swing foot's height follows the reference's this far ahead (the
+            foot tracks with a lag; a late touchdown lets the DCM run away).
+        dcm_lead_double: m, in double support the DCM target stays within this of the support
+            box: a reference whose feet slide into a stride during the blend-in (the robot's
+            stay put) does not lean the robot past what its first step can catch.
     """
 
     mu: float = 0.7
@@ -210,6 +236,17 @@ class WBCConfig:
     cop_margin: float = 0.01
     cop_hull_single: bool = True
     cop_hull_margin: float = 0.01
+    planner: bool = True
+    schedule: ContactScheduleConfig | None = field(default_factory=ContactScheduleConfig)
+    step_gain_dcm: float = 1.1
+    max_step_correction: float = 0.25
+    max_reach: float = 0.6
+    offset_decay: float = 0.3
+    offset_decay_lateral: float = 0.0
+    preview: float = 1.5
+    swing_arrive: float = 0.85
+    swing_lead: float = 0.04
+    dcm_lead_double: float = -0.02
 
 
 @dataclass
@@ -229,6 +266,14 @@ class _RefKinematics:
     com_vel: np.ndarray      # (T, 3) reference CoM velocity
     ground: float            # m, height of the floor the reference stands on (the scene's plane)
     qdd: np.ndarray          # (T, 29) joint accelerations
+    cop: np.ndarray          # (T, 2) m, reference CoP (stance sole centres), world xy
+    dcm: np.ndarray          # (T, 2) m, reference DCM previewed from ``cop``, world xy
+    omega: np.ndarray        # (T,) 1/s, LIPM frequency of the reference CoM height
+    touchdown: np.ndarray    # (T, 2) int, next frame each foot is in contact (T: never)
+    floor: np.ndarray        # (T,) m, local ground under the reference (lowest sole nearby)
+    phase: np.ndarray        # (T, 2) int, contact phase index of each foot (-1 in swing)
+    upcoming: np.ndarray     # (T, 2) int, the phase a foot is in or lands in next
+    footholds: list[np.ndarray]  # per foot (P_s, 2) m, xy sole centre at each phase's start
 
 
 @dataclass
@@ -242,6 +287,10 @@ class _Robot:
     paused: int = 0      # consecutive frames of the current pause
     released: list[bool] = field(default_factory=lambda: [False, False])  # lift-off latched
     failed_in_a_row: int = 0
+    was_stance: list[bool] = field(default_factory=lambda: [True, True])
+    lift_frame: list[int] = field(default_factory=lambda: [0, 0])
+    lift_pos: np.ndarray = field(default_factory=lambda: np.zeros((2, 2)))  # m, foot xy at lift-off
+    offset: np.ndarray = field(default_factory=lambda: np.zeros((2, 2)))  # m, planned - ref foothold
 
 
 def _hull(pts: np.ndarray) -> np.ndarray:
@@ -280,6 +329,16 @@ def _into_hull(x: np.ndarray, pts: np.ndarray, margin: float) -> np.ndarray:
     t = np.clip(np.einsum("ij,ij->i", x - h, e) / np.maximum(np.einsum("ij,ij->i", e, e), 1e-12), 0.0, 1.0)
     proj = h + t[:, None] * e
     return proj[np.argmin(np.linalg.norm(proj - x, axis=1))]
+
+
+def _rotation_vector(rot: np.ndarray) -> np.ndarray:
+    """(3,) rad, axis times angle of the rotation matrix ``rot`` (3, 3) (MuJoCo's conversions:
+    the controller calls this twice a tick, scipy's Rotation costs ~0.3 ms a call)."""
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(rot).reshape(9))
+    vel = np.zeros(3)
+    mujoco.mju_quat2Vel(vel, quat, 1.0)
+    return vel
 
 
 def _sole_corners(model: mujoco.MjModel, geoms: tuple[int, ...]) -> np.ndarray:
@@ -334,6 +393,13 @@ class WBCPolicy(Policy):
         # Friction-pyramid edges (world frame, floor normal +z), (3, 4).
         self._edges = np.array([[mu, -mu, 0.0, 0.0], [0.0, 0.0, mu, -mu], [1.0, 1.0, 1.0, 1.0]])
         self._robots: list[_Robot] = []
+        self._edge_cache: dict[int, np.ndarray] = {}
+        # Per geom: 0 a left-foot collision geom, 1 a right-foot one, -1 any other.
+        self._geom_side = np.full(m.ngeom, -1, dtype=np.int64)
+        for side in (0, 1):
+            self._geom_side[list(self.g1.foot_geom_ids[side])] = side
+        # m, height of each foot's body origin above the floor when its sole lies flat on it.
+        self._flat_height = [float(-c[:, 2].min()) for c in self._corners]
         self._tau_max = np.asarray(g1_spec.EFFORT_LIMIT, dtype=float)
         self._kp_pd = self.config.pd_gain_fraction * np.asarray(g1_spec.KP, dtype=float)
         self._kd_pd = self.config.pd_gain_fraction * np.asarray(g1_spec.KD, dtype=float)
@@ -393,7 +459,10 @@ class WBCPolicy(Policy):
         ground = float(m.geom_pos[g1.floor_geom_id, 2])
         foot_vel = np.gradient(foot_pos, 1.0 / ref.fps, axis=0) if t > 1 else np.zeros_like(foot_pos)
         speed = np.linalg.norm(foot_vel, axis=2)
-        contact = (sole_min - ground < cfg.contact_height) & (speed < cfg.contact_speed)
+        if cfg.schedule is not None:
+            contact = contact_schedule(sole_min, foot_vel, ref.fps, cfg.schedule)
+        else:
+            contact = (sole_min - ground < cfg.contact_height) & (speed < cfg.contact_speed)
         mid = np.zeros((t, 2))
         for k in range(t):
             c = contact[k]
@@ -415,11 +484,20 @@ class WBCPolicy(Policy):
         load /= 2 * half + 1
         anchor_vel = np.gradient(anchor, 1.0 / ref.fps, axis=0) if t > 1 else np.zeros_like(anchor)
         qdd = np.gradient(ref.joint_vel, 1.0 / ref.fps, axis=0) if t > 1 else np.zeros_like(ref.joint_vel)
+        sched = cfg.schedule or ContactScheduleConfig()
+        floor = local_ground(sole_min, ref.fps, sched.ground_window) if cfg.planner else np.full(t, ground)
+        cop = wbc_dcm.reference_cop(contact, corners_xy, com[:, :2])
+        phase, upcoming, starts = contact_phases(contact)
+        footholds = [corners_xy[starts[f], f] if starts[f].size else np.zeros((1, 2)) for f in (0, 1)]
+        omega = wbc_dcm.omega_of(com[:, 2] - floor)
+        dcm = wbc_dcm.reference_dcm(cop, omega, ref.fps)
         return _RefKinematics(com=com, foot_pos=foot_pos, foot_rot=foot_rot, foot_vel=foot_vel,
                               sole_min=sole_min, contact=contact, support_mid=mid, anchor=anchor,
                               anchor_vel=anchor_vel, load=load,
                               com_vel=np.gradient(com, 1.0 / ref.fps, axis=0) if t > 1
-                              else np.zeros_like(com), ground=ground, qdd=qdd)
+                              else np.zeros_like(com), ground=ground, qdd=qdd, cop=cop, dcm=dcm,
+                              omega=omega, touchdown=next_touchdown(contact),
+                              floor=floor, phase=phase, upcoming=upcoming, footholds=footholds)
 
     # ------------------------------------------------------------------ act
     def act(self, state: RobotState, frame: np.ndarray) -> PolicyCommand:
@@ -493,6 +571,8 @@ class WBCPolicy(Policy):
             if not stance[o]:   # the other foot is due but has not landed yet: keep this one
                 stance[s] = True
                 continue
+            if cfg.planner:     # the footstep planner absorbs the DCM error; no gate, no pause
+                continue
             if rob.released[s]:  # this lift-off already happened (latched)
                 continue
             body = g1.foot_ids[o]
@@ -531,6 +611,13 @@ class WBCPolicy(Policy):
         base_shift = (np.mean(shifts, axis=0) if shifts
                       else state.base_pos[i, :2] - rob.ref.base_pos[k, :2])
         for s in (0, 1):
+            if rob.was_stance[s] and not stance[s]:   # lift-off: where the foot left from
+                rob.lift_pos[s] = d.xpos[g1.foot_ids[s], :2]
+                rob.lift_frame[s] = k
+            rob.was_stance[s] = stance[s]
+        xi_now = com_xy + (jcom_pre @ qvel)[:2] / omega_pre
+        plan = self._plan(rob, d, k, stance, omega_pre) if cfg.planner else None
+        for s in (0, 1):
             body = g1.foot_ids[s]
             mujoco.mj_jacBody(m, d, jp, jr, body)
             jf = np.vstack([jp, jr])
@@ -545,51 +632,19 @@ class WBCPolicy(Policy):
                     support_pts.append(p[:2])
                     pts_z.append(p[2])
             else:
-                p_des = kin.foot_pos[k, s].copy()
-                p_des[:2] += base_shift
-                p_des[2] += -kin.ground
-                o = 1 - s
-                if stance[o] and cfg.step_gain > 0.0:
-                    # Capture step: move the swing foot sideways by the lateral offset of the
-                    # DCM from the stance sole centre, and never closer than min_step_width.
-                    ob = g1.foot_ids[o]
-                    centre = (d.xpos[ob] + d.xmat[ob].reshape(3, 3) @ self._corners[o].mean(axis=0))[:2]
-                    lat = rot_pelvis[:2, 1] / max(np.linalg.norm(rot_pelvis[:2, 1]), 1e-6)
-                    xi = com_xy + (jcom_pre @ qvel)[:2] / omega_pre
-                    if cfg.swing_from_dcm:
-                        # Place the foot where the reference places it relative to its own DCM.
-                        z_ref = max(float(kin.com[k, 2] - kin.ground), 0.3)
-                        xi_ref = kin.com[k, :2] + kin.com_vel[k, :2] / np.sqrt(9.81 / z_ref)
-                        target = kin.foot_pos[k, s, :2] - xi_ref + xi
-                        corr = np.clip(target - p_des[:2], -cfg.max_step_shift, cfg.max_step_shift)
-                        p_des[:2] += cfg.step_gain * corr
-                    else:
-                        shift = float(np.clip(cfg.step_gain * (xi - centre) @ lat,
-                                              -cfg.max_step_shift, cfg.max_step_shift))
-                        p_des[:2] += shift * lat
-                    if cfg.step_gain_x > 0.0:
-                        # Forward capture step: the sole centre lands where the DCM is predicted
-                        # at touchdown (LIPM about the stance sole centre) minus dcm_step_offset.
-                        fwd = rot_pelvis[:2, 0] / max(np.linalg.norm(rot_pelvis[:2, 0]), 1e-6)
-                        ahead = np.flatnonzero(kin.contact[k:, s])
-                        t_rem = min(ahead[0] if ahead.size else 0,
-                                    cfg.max_step_time * rob.ref.fps) / rob.ref.fps
-                        xi_td = centre + (xi - centre) * np.exp(omega_pre * t_rem)
-                        sole = p_des[:2] + (kin.foot_rot[k, s] @ self._corners[s].mean(axis=0))[:2]
-                        err = (xi_td - sole) @ fwd - cfg.dcm_step_offset
-                        p_des[:2] += float(np.clip(cfg.step_gain_x * err, -cfg.max_step_shift_x,
-                                                   cfg.max_step_shift_x)) * fwd
-                    side = 1.0 if s == 0 else -1.0   # left foot lies on +lat of the right one
-                    width = (p_des[:2] - d.xpos[ob, :2]) @ lat * side
-                    if width < cfg.min_step_width:
-                        p_des[:2] += (cfg.min_step_width - width) * side * lat
                 v_des = kin.foot_vel[k, s].copy()
+                if cfg.planner:
+                    p_des = self._planned_swing(rob, d, s, k, stance, xi_now, omega_pre, rot_pelvis,
+                                                plan, v_des)
+                else:
+                    p_des = self._capture_swing(rob, d, s, k, stance, base_shift, com_xy,
+                                                jcom_pre @ qvel, omega_pre, rot_pelvis)
                 if kin.contact[k, s] and not touching[s]:
                     # Due to land but not down yet: reach for the floor.
                     p_des[2] -= cfg.landing_depth
                     v_des[2] = min(v_des[2], -cfg.landing_speed)
                 rot = d.xmat[body].reshape(3, 3)
-                e_rot = Rotation.from_matrix(kin.foot_rot[k, s] @ rot.T).as_rotvec()
+                e_rot = _rotation_vector(kin.foot_rot[k, s] @ rot.T)
                 acc = np.concatenate([cfg.kp_swing * (p_des - d.xpos[body]) + cfg.kd_swing * (v_des - vf[:3]),
                                       cfg.kp_swing * e_rot - cfg.kd_swing * vf[3:]])
                 add(jf, acc, cfg.w_swing)
@@ -600,10 +655,15 @@ class WBCPolicy(Policy):
         com = d.subtree_com[g1.pelvis_id].copy()
         vcom = jcom @ qvel
         com_des = kin.com[k].copy()
-        com_des[2] -= kin.ground
+        com_des[2] -= kin.floor[k] if cfg.planner else kin.ground
         if support_pts:
             pts = np.array(support_pts)
-            if cfg.com_from_feet:
+            if cfg.planner:
+                com_des[:2] = plan[1][0]
+                if len(pts) > 4:   # double support: the DCM leads the support by at most this
+                    lo, hi = pts.min(axis=0), pts.max(axis=0)
+                    com_des[:2] = np.clip(com_des[:2], lo - cfg.dcm_lead_double, hi + cfg.dcm_lead_double)
+            elif cfg.com_from_feet:
                 # The previewed weight shares applied to the actual sole centres.
                 centres = [(d.xpos[g1.foot_ids[f]] + d.xmat[g1.foot_ids[f]].reshape(3, 3)
                             @ self._corners[f].mean(axis=0))[:2] for f in (0, 1)]
@@ -612,8 +672,9 @@ class WBCPolicy(Policy):
                     com_des[:2] = held_target
             else:
                 com_des[:2] = kin.anchor[k] + base_shift
-            lo, hi = pts.min(axis=0) + cfg.com_margin, pts.max(axis=0) - cfg.com_margin
-            com_des[:2] = np.clip(com_des[:2], np.minimum(lo, hi), np.maximum(lo, hi))
+            if not cfg.planner:   # (the planner's DCM target leads the support when walking)
+                lo, hi = pts.min(axis=0) + cfg.com_margin, pts.max(axis=0) - cfg.com_margin
+                com_des[:2] = np.clip(com_des[:2], np.minimum(lo, hi), np.maximum(lo, hi))
         else:
             com_des[:2] = kin.com[k, :2] + base_shift
         acc_com = cfg.kp_com * (com_des - com) - cfg.kd_com * vcom
@@ -623,7 +684,9 @@ class WBCPolicy(Policy):
             omega = np.sqrt(9.81 / max(com[2] - float(np.min(pts_z)), 0.3))
             xi = com[:2] + vcom[:2] / omega
             cop = xi + cfg.dcm_gain * (xi - com_des[:2])
-            if not cfg.com_from_feet:
+            if cfg.planner:
+                cop = wbc_dcm.dcm_cop(plan[0][0], xi, com_des[:2], cfg.dcm_gain)
+            elif not cfg.com_from_feet:
                 cop -= kin.anchor_vel[k] / omega
             if cfg.cop_hull_single and len(pts) <= 4:
                 # Single support: the CoP region is the (yawed) sole itself, not its world box.
@@ -637,8 +700,9 @@ class WBCPolicy(Policy):
         # Pelvis orientation.
         mujoco.mj_jacBody(m, d, jp, jr, g1.pelvis_id)
         rot_p = d.xmat[g1.pelvis_id].reshape(3, 3)
-        rot_des = Rotation.from_quat(rob.ref.base_quat[k], scalar_first=True).as_matrix()
-        e_p = Rotation.from_matrix(rot_des @ rot_p.T).as_rotvec()
+        rot_des = np.zeros(9)
+        mujoco.mju_quat2Mat(rot_des, rob.ref.base_quat[k])
+        e_p = _rotation_vector(rot_des.reshape(3, 3) @ rot_p.T)
         add(jr.copy(), cfg.kp_pelvis * e_p - cfg.kd_pelvis * (jr @ qvel), cfg.w_pelvis)
 
         # Joint tracking (actuated coordinates).
@@ -655,7 +719,7 @@ class WBCPolicy(Policy):
         nb = 4 * nc
         if nc:
             jc = np.vstack(jc_rows)                             # (3 nc, nv)
-            gblk = np.kron(np.eye(nc), self._edges)             # (3 nc, 4 nc)
+            gblk = self._edge_blocks(nc)                        # (3 nc, 4 nc)
             jtg = jc.T @ gblk                                   # (nv, nb)
         else:
             jtg = np.zeros((nv, 0))
@@ -685,9 +749,158 @@ class WBCPolicy(Policy):
                        "tau": tau_full[act_rows], "stance": stance, "vcom": vcom}
         return np.clip(tau_full[act_rows], -self._tau_max, self._tau_max)
 
+    def _capture_swing(self, rob: _Robot, d: mujoco.MjData, s: int, k: int, stance: list[bool],
+                       base_shift: np.ndarray, com_xy: np.ndarray, vcom: np.ndarray,
+                       omega_pre: float, rot_pelvis: np.ndarray) -> np.ndarray:
+        """(3,) m, swing-foot target of the older design (``planner`` False): the reference
+        foot shifted by the stance feet's offset, moved by the lateral and forward capture steps."""
+        g1, cfg, kin = self.g1, self.config, rob.kin
+        p_des = kin.foot_pos[k, s].copy()
+        p_des[:2] += base_shift
+        p_des[2] += -kin.ground
+        o = 1 - s
+        if stance[o] and cfg.step_gain > 0.0:
+            # Capture step: move the swing foot sideways by the lateral offset of the
+            # DCM from the stance sole centre, and never closer than min_step_width.
+            ob = g1.foot_ids[o]
+            centre = (d.xpos[ob] + d.xmat[ob].reshape(3, 3) @ self._corners[o].mean(axis=0))[:2]
+            lat = rot_pelvis[:2, 1] / max(np.linalg.norm(rot_pelvis[:2, 1]), 1e-6)
+            xi = com_xy + vcom[:2] / omega_pre
+            if cfg.swing_from_dcm:
+                # Place the foot where the reference places it relative to its own DCM.
+                z_ref = max(float(kin.com[k, 2] - kin.ground), 0.3)
+                xi_ref = kin.com[k, :2] + kin.com_vel[k, :2] / np.sqrt(9.81 / z_ref)
+                target = kin.foot_pos[k, s, :2] - xi_ref + xi
+                corr = np.clip(target - p_des[:2], -cfg.max_step_shift, cfg.max_step_shift)
+                p_des[:2] += cfg.step_gain * corr
+            else:
+                shift = float(np.clip(cfg.step_gain * (xi - centre) @ lat,
+                                      -cfg.max_step_shift, cfg.max_step_shift))
+                p_des[:2] += shift * lat
+            if cfg.step_gain_x > 0.0:
+                # Forward capture step: the sole centre lands where the DCM is predicted
+                # at touchdown (LIPM about the stance sole centre) minus dcm_step_offset.
+                fwd = rot_pelvis[:2, 0] / max(np.linalg.norm(rot_pelvis[:2, 0]), 1e-6)
+                ahead = np.flatnonzero(kin.contact[k:, s])
+                t_rem = min(ahead[0] if ahead.size else 0,
+                            cfg.max_step_time * rob.ref.fps) / rob.ref.fps
+                xi_td = centre + (xi - centre) * np.exp(omega_pre * t_rem)
+                sole = p_des[:2] + (kin.foot_rot[k, s] @ self._corners[s].mean(axis=0))[:2]
+                err = (xi_td - sole) @ fwd - cfg.dcm_step_offset
+                p_des[:2] += float(np.clip(cfg.step_gain_x * err, -cfg.max_step_shift_x,
+                                           cfg.max_step_shift_x)) * fwd
+            side = 1.0 if s == 0 else -1.0   # left foot lies on +lat of the right one
+            width = (p_des[:2] - d.xpos[ob, :2]) @ lat * side
+            if width < cfg.min_step_width:
+                p_des[:2] += (cfg.min_step_width - width) * side * lat
+        return p_des
+
+    def _sole_centre(self, d: mujoco.MjData, s: int) -> np.ndarray:
+        """(2,) m, xy of foot ``s``'s sole centre in the simulation."""
+        body = self.g1.foot_ids[s]
+        return (d.xpos[body] + d.xmat[body].reshape(3, 3) @ self._corners[s].mean(axis=0))[:2]
+
+    def _plan(self, rob: _Robot, d: mujoco.MjData, k: int, stance: list[bool],
+              omega: float) -> tuple[np.ndarray, np.ndarray]:
+        """The planned CoP (H, 2) m and DCM (H, 2) m over the next ``preview`` s (world xy):
+        each reference contact phase moved by its foot's offset (a stance foot's actual offset
+        from the reference's foothold, a swing foot's planned correction), the CoP now the
+        centre of the actual stance soles."""
+        kin = rob.kin
+        t = kin.contact.shape[0]
+        for s in (0, 1):
+            if stance[s] and kin.phase[k, s] >= 0:
+                rob.offset[s] = self._sole_centre(d, s) - kin.footholds[s][kin.phase[k, s]]
+        idx = np.minimum(np.arange(k, k + max(int(self.config.preview * rob.ref.fps), 1)), t - 1)
+        ph = kin.phase[idx]
+        if (ph == ph[0]).all() and (ph[0] >= 0).all() and all(stance):
+            # Both feet stay on their current footholds over the window (standing, arm motions,
+            # squats): the CoP is their centre and the bounded DCM sits on it.
+            centre = np.tile(0.5 * (self._sole_centre(d, 0) + self._sole_centre(d, 1)), (idx.size, 1))
+            return centre, centre
+        total = np.zeros((idx.size, 2))
+        heading = rob.ref.base_quat[k]
+        yaw = 2.0 * np.arctan2(heading[3], heading[0])
+        fwd = np.array([np.cos(yaw), np.sin(yaw)])
+        lat = np.array([-fwd[1], fwd[0]])
+        keep_fwd, keep_lat = 1.0 - self.config.offset_decay, 1.0 - self.config.offset_decay_lateral
+        for s in (0, 1):
+            # Later phases keep less of the offset: the plan leads the robot back onto the
+            # reference's path, the DCM error it then sees shortens or lengthens the steps.
+            later = np.maximum(ph[:, s] - kin.upcoming[k, s], 0)[:, None]
+            off = rob.offset[s]
+            pos = (kin.footholds[s][np.clip(ph[:, s], 0, len(kin.footholds[s]) - 1)]
+                   + (off @ fwd) * keep_fwd ** later * fwd + (off @ lat) * keep_lat ** later * lat)
+            total += (ph[:, s, None] >= 0) * pos
+        count = (ph >= 0).sum(axis=1)[:, None]
+        cop = np.where(count > 0, total / np.maximum(count, 1),
+                       kin.com[idx, :2] + rob.offset.mean(axis=0))
+        now = [self._sole_centre(d, s) for s in (0, 1) if stance[s]]
+        if now:
+            cop[0] = np.mean(now, axis=0)
+        return cop, wbc_dcm.preview_dcm(cop, omega, rob.ref.fps)
+
+    def _planned_swing(self, rob: _Robot, d: mujoco.MjData, s: int, k: int, stance: list[bool],
+                       xi: np.ndarray, omega: float, rot_pelvis: np.ndarray,
+                       plan: tuple[np.ndarray, np.ndarray], v_des: np.ndarray) -> np.ndarray:
+        """(3,) m, swing-foot target (``planner``): the reference foot plus an offset moving from
+        where the foot lifted off to the planned foothold: the reference's foothold moved by the
+        stance foot's offset (less the fraction ``offset_decay``) and by the DCM error predicted
+        at touchdown. Writes the path's horizontal velocity into ``v_des`` (3,) m/s."""
+        g1, cfg, kin = self.g1, self.config, rob.kin
+        n = kin.contact.shape[0]
+        ahead = min(k + int(round(cfg.swing_lead * rob.ref.fps)), n - 1)
+        p_des = kin.foot_pos[k, s].copy()
+        p_des[2] = kin.foot_pos[ahead, s, 2] - kin.floor[ahead]
+        v_des[2] = kin.foot_vel[ahead, s, 2]
+        o = 1 - s
+        if not stance[o]:
+            return p_des
+        td = int(kin.touchdown[k, s])
+        pivot = self._sole_centre(d, o)
+        t_rem = min(td - k, cfg.max_step_time * rob.ref.fps) / rob.ref.fps
+        xi_td = wbc_dcm.predicted_dcm(xi, pivot, omega, t_rem)
+        xi_plan = plan[1][min(td - k, len(plan[1]) - 1)]
+        lat = rot_pelvis[:2, 1] / max(np.linalg.norm(rot_pelvis[:2, 1]), 1e-6)
+        side = 1.0 if s == 0 else -1.0
+        j = min(int(kin.upcoming[k, s]), len(kin.footholds[s]) - 1)
+        foothold = (kin.footholds[s][j] + (1.0 - cfg.offset_decay) * rob.offset[o]
+                    + wbc_footsteps.step_correction(xi_td, xi_plan, cfg.step_gain_dcm,
+                                                    cfg.max_step_correction))
+        foothold = wbc_footsteps.keep_clear(foothold, pivot, lat, side, cfg.min_step_width,
+                                            cfg.max_reach)
+        rob.offset[s] = foothold - kin.footholds[s][j]
+        span = max(td - rob.lift_frame[s], 1)
+        td_k = min(td, n - 1)
+        target = kin.foot_pos[td_k, s, :2] + rob.offset[s]
+        progress = (k - rob.lift_frame[s]) / span
+        p_des[:2], v_des[:2] = wbc_footsteps.swing_path(
+            rob.lift_pos[s], target, progress, span / rob.ref.fps, cfg.swing_arrive)
+        # The reference's foot is still above the floor where the schedule lands it: bring the
+        # height profile down so that the sole reaches the floor at the scheduled touchdown.
+        above = kin.foot_pos[td_k, s, 2] - kin.floor[td_k] - self._flat_height[s]
+        p_des[2] -= wbc_footsteps.smoothstep(progress) * max(above, 0.0)
+        p_des[:2] = wbc_footsteps.keep_clear(p_des[:2], d.xpos[g1.foot_ids[o], :2], lat, side,
+                                             cfg.min_step_width, cfg.max_reach)
+        return p_des
+
+    def _edge_blocks(self, nc: int) -> np.ndarray:
+        """(3 nc, 4 nc) block-diagonal friction-pyramid edges of ``nc`` contact points (cached:
+        nc is 4 or 8)."""
+        if nc not in self._edge_cache:
+            self._edge_cache[nc] = np.kron(np.eye(nc), self._edges)
+        return self._edge_cache[nc]
+
     def _touching(self, d: mujoco.MjData) -> list[bool]:
         g1 = self.g1
-        touch = list(g1.feet_in_contact(d))
+        touch = [False, False]
+        if d.ncon:
+            # Vectorised over the contact list (the per-contact Python loop cost ~0.3 ms a tick).
+            pairs = d.contact.geom[:d.ncon]
+            other = np.where(pairs[:, 0] == g1.floor_geom_id, pairs[:, 1],
+                             np.where(pairs[:, 1] == g1.floor_geom_id, pairs[:, 0], -1))
+            sides = self._geom_side[other[other >= 0]]
+            touch = [bool((sides == 0).any()), bool((sides == 1).any())]
         for s in (0, 1):
             if not touch[s]:
                 body = g1.foot_ids[s]

@@ -1,0 +1,73 @@
+"""The ``wbc`` controller's reference DCM trajectory (linear inverted pendulum, world frame).
+
+The divergent component of motion of the LIPM, xi = c + c_dot / omega, obeys
+xi_dot = omega (xi - p) for the centre of pressure p. Given the reference's CoP p_ref (the centre
+of its stance soles, from the contact schedule), the only bounded DCM trajectory is the
+backward integral xi(t) = int_t^inf omega exp(-omega (s - t)) p_ref(s) ds, computed here exactly
+for a piecewise-constant p_ref. It previews the footsteps: before a walk starts the DCM already
+moves toward the first steps (the robot leans into the walk), and it is continuous where the
+captured motion is not (a clip that starts mid-stride at 1 m/s after a standing blend-in).
+
+Tracking it with e = xi - xi_ref, e_dot = -k omega e, needs the CoP p = p_ref + (1 + k) e
+(``dcm_cop``), which the controller clamps into the actual support polygon.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.signal import lfilter
+
+GRAVITY = 9.81   # m/s^2
+MIN_COM_HEIGHT = 0.3   # m, floor of the pendulum length (omega stays finite in a deep squat)
+
+
+def omega_of(com_height: np.ndarray | float) -> np.ndarray | float:
+    """1/s, the LIPM's natural frequency sqrt(g / z) for a CoM ``com_height`` m above the CoP."""
+    return np.sqrt(GRAVITY / np.maximum(com_height, MIN_COM_HEIGHT))
+
+
+def reference_cop(contact: np.ndarray, sole_centre: np.ndarray, com_xy: np.ndarray) -> np.ndarray:
+    """(T, 2) m, the reference's centre of pressure: the mean of its stance sole centres, the CoM's
+    ground projection in flight.
+
+    Args:
+        contact: (T, 2) bool schedule; sole_centre: (T, 2, 2) m, xy of each sole's centre;
+        com_xy: (T, 2) m, reference CoM, world frame.
+    """
+    n = contact.sum(axis=1, keepdims=True)
+    mean = (sole_centre * contact[..., None]).sum(axis=1) / np.maximum(n, 1)
+    return np.where(n > 0, mean, com_xy)
+
+
+def reference_dcm(cop: np.ndarray, omega: np.ndarray, fps: float) -> np.ndarray:
+    """(T, 2) m, the bounded DCM trajectory of the CoP ``cop`` (T, 2) m held over each frame,
+    ``omega`` (T,) 1/s per frame; it ends on the last CoP (the clip ends standing)."""
+    t = cop.shape[0]
+    xi = np.zeros_like(cop)
+    if t == 0:
+        return xi
+    xi[-1] = cop[-1]
+    decay = np.exp(-omega / fps)
+    for k in range(t - 2, -1, -1):
+        xi[k] = cop[k] + (xi[k + 1] - cop[k]) * decay[k]
+    return xi
+
+
+def dcm_cop(cop_ref: np.ndarray, xi: np.ndarray, xi_ref: np.ndarray, gain: float) -> np.ndarray:
+    """(2,) m, the CoP that drives the DCM error ``xi - xi_ref`` to zero at rate ``gain`` omega,
+    given the reference CoP ``cop_ref`` of the same instant (all world xy, m)."""
+    return cop_ref + (1.0 + gain) * (xi - xi_ref)
+
+
+def predicted_dcm(xi: np.ndarray, pivot: np.ndarray, omega: float, seconds: float) -> np.ndarray:
+    """(2,) m, the DCM ``seconds`` ahead if the CoP stays at ``pivot`` (LIPM), world xy."""
+    return pivot + (xi - pivot) * np.exp(omega * max(seconds, 0.0))
+
+
+def preview_dcm(cop: np.ndarray, omega: float, fps: float) -> np.ndarray:
+    """(H, 2) m, the DCM over a preview window of planned CoPs ``cop`` (H, 2) m (one per frame,
+    held over it; the window ends standing on its last CoP), ``omega`` 1/s constant over it."""
+    decay = float(np.exp(-omega / fps))
+    rev = cop[::-1]
+    # xi_j = (1 - a) p_j + a xi_{j+1}: a first-order filter run backwards from xi_H = p_H.
+    return lfilter([1.0 - decay], [1.0, -decay], rev, axis=0, zi=decay * rev[:1])[0][::-1]

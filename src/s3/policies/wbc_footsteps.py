@@ -1,0 +1,57 @@
+"""The ``wbc`` controller's footstep adjustment and swing-foot path (world frame, xy in m).
+
+Each swing lands on the reference's foothold for that step moved by the DCM error predicted at
+touchdown: with the CoP kept on the stance sole, the DCM at the reference's touchdown time is
+xi_td = p + (xi - p) exp(omega T); the foot goes to ref_foothold + gain (xi_td - xi_ref(td)).
+A gain of 1 keeps the DCM where the reference has it relative to the new foot; a little above 1
+also removes the error over the next step (in the LIPM the error after a step of duration T is
+scaled by gain - (gain - 1) exp(omega T)). The reference's timing is kept: the robot steps when
+the reference steps, never waits.
+
+The swing path runs horizontally from where the foot actually lifted off straight to the planned
+foothold (arriving a little before the scheduled touchdown), at the reference's swing height.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def smoothstep(u: float) -> float:
+    """0 -> 1 with zero slope at both ends, for ``u`` in [0, 1] (clipped)."""
+    u = min(max(u, 0.0), 1.0)
+    return u * u * (3.0 - 2.0 * u)
+
+
+def step_correction(xi_td: np.ndarray, xi_ref_td: np.ndarray, gain: float, max_shift: float) -> np.ndarray:
+    """(2,) m, how far to move the reference's foothold: ``gain`` times the predicted DCM error
+    at touchdown, each axis within +-``max_shift`` m."""
+    return np.clip(gain * (xi_td - xi_ref_td), -max_shift, max_shift)
+
+
+def swing_path(lift: np.ndarray, foothold: np.ndarray, progress: float, duration: float,
+               arrive: float) -> tuple[np.ndarray, np.ndarray]:
+    """Horizontal swing-foot position (2,) m and velocity (2,) m/s at swing ``progress`` (0 at
+    lift-off, 1 at the scheduled touchdown; the swing lasts ``duration`` s): a smooth path from
+    ``lift`` to ``foothold`` that arrives at the fraction ``arrive`` of the swing (the foot is
+    over its foothold before it comes down)."""
+    u = min(max(progress / max(arrive, 1e-6), 0.0), 1.0)
+    s = u * u * (3.0 - 2.0 * u)
+    rate = 6.0 * u * (1.0 - u) / max(arrive * duration, 1e-6)
+    return lift + s * (foothold - lift), rate * (foothold - lift)
+
+
+def keep_clear(target: np.ndarray, stance: np.ndarray, lateral: np.ndarray, side: float,
+               min_width: float, max_reach: float) -> np.ndarray:
+    """(2,) m, swing target ``target`` kept at least ``min_width`` m beside the stance foot
+    ``stance`` along ``lateral`` (unit, towards the left; ``side`` +1 for the left swing foot, -1
+    for the right) and within ``max_reach`` m of it."""
+    out = target.copy()
+    width = (out - stance) @ lateral * side
+    if width < min_width:
+        out += (min_width - width) * side * lateral
+    gap = out - stance
+    dist = float(np.linalg.norm(gap))
+    if dist > max_reach:
+        out = stance + gap * (max_reach / dist)
+    return out
