@@ -3,9 +3,11 @@
 Subscribes ``/s3/candidates`` (s3_msgs/MotionCandidate); publishes ``/s3/references``
 (s3_msgs/RobotReference) and ``/s3/status``. Candidates are queued and retargeted by a worker
 thread in arrival order, so candidate 0 is retargeted while the generator makes candidate 1.
-A bad candidate (NaN, wrong joint count, too short, not human-sized, outside the bounds of
-``s3.bounds``: not 20 fps, longer than ``max_duration_s``, not grounded, travelling faster than
-a sprinter) gets a CANDIDATE_FAILED status with the reason, one per retargeter (each is an
+A bad candidate (NaN, wrong joint count, too short, not human-sized, a degenerate skeleton
+(``s3_retarget.source_check``: zero-length or collapsing bones, coincident hips or shoulders,
+a pelvis or chest frame with parallel axes), outside the bounds of ``s3.bounds``: not 20 fps,
+longer than ``max_duration_s``, not grounded, travelling faster than a sprinter) gets a
+CANDIDATE_FAILED status with the reason, one per retargeter (each is an
 outcome that will not come); the other candidates go on. Rate and length are checked from the
 message's fields before any array is built.
 
