@@ -238,7 +238,7 @@ class WBCConfig:
     cop_hull_margin: float = 0.01
     planner: bool = True
     schedule: ContactScheduleConfig | None = field(default_factory=ContactScheduleConfig)
-    step_gain_dcm: float = 1.1
+    step_gain_dcm: float = 1.0
     max_step_correction: float = 0.25
     max_reach: float = 0.6
     offset_decay: float = 0.3
@@ -274,6 +274,8 @@ class _RefKinematics:
     phase: np.ndarray        # (T, 2) int, contact phase index of each foot (-1 in swing)
     upcoming: np.ndarray     # (T, 2) int, the phase a foot is in or lands in next
     footholds: list[np.ndarray]  # per foot (P_s, 2) m, xy sole centre at each phase's start
+                                 # (moved apart to min_step_width where the reference's are closer)
+    sole_centre: np.ndarray  # (T, 2, 2) m, xy of each reference sole's centre
 
 
 @dataclass
@@ -489,6 +491,10 @@ class WBCPolicy(Policy):
         cop = wbc_dcm.reference_cop(contact, corners_xy, com[:, :2])
         phase, upcoming, starts = contact_phases(contact)
         footholds = [corners_xy[starts[f], f] if starts[f].size else np.zeros((1, 2)) for f in (0, 1)]
+        yaw = 2.0 * np.arctan2(ref.base_quat[:, 3], ref.base_quat[:, 0])
+        lateral = np.stack([-np.sin(yaw), np.cos(yaw)], axis=1)
+        footholds = wbc_footsteps.widened_footholds(footholds, starts, phase, lateral,
+                                                    cfg.min_step_width)
         omega = wbc_dcm.omega_of(com[:, 2] - floor)
         dcm = wbc_dcm.reference_dcm(cop, omega, ref.fps)
         return _RefKinematics(com=com, foot_pos=foot_pos, foot_rot=foot_rot, foot_vel=foot_vel,
@@ -497,7 +503,8 @@ class WBCPolicy(Policy):
                               com_vel=np.gradient(com, 1.0 / ref.fps, axis=0) if t > 1
                               else np.zeros_like(com), ground=ground, qdd=qdd, cop=cop, dcm=dcm,
                               omega=omega, touchdown=next_touchdown(contact),
-                              floor=floor, phase=phase, upcoming=upcoming, footholds=footholds)
+                              floor=floor, phase=phase, upcoming=upcoming, footholds=footholds,
+                              sole_centre=corners_xy)
 
     # ------------------------------------------------------------------ act
     def act(self, state: RobotState, frame: np.ndarray) -> PolicyCommand:
@@ -843,10 +850,11 @@ class WBCPolicy(Policy):
     def _planned_swing(self, rob: _Robot, d: mujoco.MjData, s: int, k: int, stance: list[bool],
                        xi: np.ndarray, omega: float, rot_pelvis: np.ndarray,
                        plan: tuple[np.ndarray, np.ndarray], v_des: np.ndarray) -> np.ndarray:
-        """(3,) m, swing-foot target (``planner``): the reference foot plus an offset moving from
-        where the foot lifted off to the planned foothold: the reference's foothold moved by the
-        stance foot's offset (less the fraction ``offset_decay``) and by the DCM error predicted
-        at touchdown. Writes the path's horizontal velocity into ``v_des`` (3,) m/s."""
+        """(3,) m, swing-foot target (``planner``): horizontally a path from where the foot
+        lifted off to the planned foothold (the reference's, widened to ``min_step_width``, moved
+        by the stance foot's offset less the fraction ``offset_decay`` and by the DCM error
+        predicted at touchdown), vertically the reference's swing height brought down onto the
+        floor at the scheduled touchdown. Writes the path's velocity into ``v_des`` (3,) m/s."""
         g1, cfg, kin = self.g1, self.config, rob.kin
         n = kin.contact.shape[0]
         ahead = min(k + int(round(cfg.swing_lead * rob.ref.fps)), n - 1)
@@ -872,7 +880,9 @@ class WBCPolicy(Policy):
         rob.offset[s] = foothold - kin.footholds[s][j]
         span = max(td - rob.lift_frame[s], 1)
         td_k = min(td, n - 1)
-        target = kin.foot_pos[td_k, s, :2] + rob.offset[s]
+        # The foot body goes where it puts the planned sole centre (sole-to-body offset of the
+        # reference's foot at touchdown).
+        target = foothold + kin.foot_pos[td_k, s, :2] - kin.sole_centre[td_k, s]
         progress = (k - rob.lift_frame[s]) / span
         p_des[:2], v_des[:2] = wbc_footsteps.swing_path(
             rob.lift_pos[s], target, progress, span / rob.ref.fps, cfg.swing_arrive)

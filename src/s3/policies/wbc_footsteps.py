@@ -55,3 +55,28 @@ def keep_clear(target: np.ndarray, stance: np.ndarray, lateral: np.ndarray, side
     if dist > max_reach:
         out = stance + gap * (max_reach / dist)
     return out
+
+
+def widened_footholds(footholds: list[np.ndarray], starts: list[np.ndarray], phase: np.ndarray,
+                      lateral: np.ndarray, min_width: float) -> list[np.ndarray]:
+    """The reference's footholds with each landing foot moved sideways, where needed, to at
+    least ``min_width`` m beside the other foot's foothold it lands next to (a reference that
+    walks on a line or crosses its legs, which the G1's feet cannot do).
+
+    Args:
+        footholds: per foot (P_s, 2) m, xy sole centre of each contact phase (0 left, 1 right).
+        starts: per foot (P_s,) int, first frame of each phase.
+        phase: (T, 2) int, the phase each foot is in per frame (-1 in swing).
+        lateral: (T, 2) unit xy, the reference's left direction per frame.
+    """
+    out = [f.copy() for f in footholds]
+    landings = sorted((int(t0), s, j) for s in (0, 1) for j, t0 in enumerate(starts[s]))
+    for t0, s, j in landings:
+        jo = int(phase[t0, 1 - s])
+        if jo < 0:
+            continue
+        side = 1.0 if s == 0 else -1.0
+        width = (out[s][j] - out[1 - s][jo]) @ lateral[t0] * side
+        if width < min_width:
+            out[s][j] = out[s][j] + (min_width - width) * side * lateral[t0]
+    return out
