@@ -74,12 +74,13 @@ def test_outcome_round_trip_with_nan_and_trajectory():
                 achieved_base_pos=np.zeros((4, 3)), achieved_base_quat=np.tile([1, 0, 0, 0.], (4, 1)),
                 error="x" * 900, base_error_mean=0.1, base_error_max=0.25,
                 heading_error_max=0.3, travel_asked=2.0, travel_achieved=1.5,
-                tracked_strict=True, gate_strict=criteria.CAUTION, reference_lag=0.4)
+                tracked_strict=True, gate_strict=criteria.CAUTION, reference_lag=0.4,
+                lag_bound_hit=True)
     back = convert.outcome_from_message(convert.outcome_to_message(o))
     assert back.gate_strict == criteria.CAUTION and back.tracked_strict is True
     assert back.travel_ratio == pytest.approx(0.75, abs=1e-6)
     assert back.base_error_max == pytest.approx(0.25, abs=1e-6)
-    assert back.reference_lag == pytest.approx(0.4, abs=1e-6)
+    assert back.reference_lag == pytest.approx(0.4, abs=1e-6) and back.lag_bound_hit is True
     assert back.key == (1, "position") and back.gate == criteria.CAUTION
     assert back.reference_hash == o.reference_hash and len(back.error) == 500
     assert math.isnan(back.max_joint_rate_rollout)

@@ -40,6 +40,7 @@ float32 travel_achieved    # [m] the same of the rollout
 bool tracked_strict        # tracked, and the base within the strict bounds
 uint8 gate_strict          # the gate under the strict criterion (REJECT unless tracked_strict)
 float32 reference_lag      # [s] the policy's own reference clock behind the rollout's at its end
+bool lag_bound_hit         # the rollout stopped at its bound with that clock still behind
 
 # Optional achieved trajectory (empty when not requested), at fps, T frames.
 float32 fps

@@ -114,7 +114,7 @@ _OUTCOME_FIELDS = ("request_id", "candidate_index", "retargeter", "verifier_id",
                    "start_deviation", "above_export_floor", "compute_time", "reference_hash",
                    "num_candidates", "num_retargeters", "fps", "base_error_mean",
                    "base_error_max", "heading_error_max", "travel_asked", "travel_achieved",
-                   "tracked_strict", "gate_strict", "reference_lag")
+                   "tracked_strict", "gate_strict", "reference_lag", "lag_bound_hit")
 _FLOAT_FIELDS = {"time_of_fall", "tracking_error", "min_pelvis_height", "max_tilt",
                  "max_joint_rate", "max_joint_rate_rollout", "start_deviation", "compute_time",
                  "fps", "base_error_mean", "base_error_max", "heading_error_max", "travel_asked",

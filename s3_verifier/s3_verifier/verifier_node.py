@@ -280,7 +280,8 @@ class VerifierNode(Node):
             compute_time=result.cpu_seconds, reference_hash=reference_hash(ref),
             num_candidates=msg.num_candidates, num_retargeters=msg.num_retargeters,
             risk_features=risk_features_from_message(msg),
-            fps=float(result.timeline.reference.fps))
+            fps=float(result.timeline.reference.fps), reference_lag=result.reference_lag,
+            lag_bound_hit=result.lag_bound_hit)
         if job.trajectory:
             o.achieved_q = result.achieved_q
             o.achieved_base_pos = result.achieved_base_pos

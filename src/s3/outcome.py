@@ -26,6 +26,9 @@ class Outcome:
         candidate, as the reference reported them (0 = unknown).
     reference_lag: s the policy's own reference clock was behind the rollout's at its end (a
         controller that paused its reference; 0 for policies that keep the timeline's clock).
+        The rollout goes on until that clock has reached the end, at most
+        ``s3.stance_blend.MAX_CLOCK_LAG_SECONDS`` beyond it; ``lag_bound_hit``: it stopped
+        there with the clock still behind.
     achieved_q (T', 29) rad, achieved_base_pos (T', 3) m, achieved_base_quat (T', 4) wxyz at
         ``fps``: the simulated trajectory, or None when not carried.
     """
@@ -54,6 +57,7 @@ class Outcome:
     tracked_strict: bool = False
     gate_strict: int = criteria.REJECT
     reference_lag: float = 0.0
+    lag_bound_hit: bool = False
     policy: str = ""
     policy_is_deployment: bool = False
     verifier_id: str = ""

@@ -1,0 +1,102 @@
+"""Benchmark of the verifier's verdicts (issue 13): the wbc suite and the real CMU captures.
+
+Run: ./s3 bench verdict [NAME-FILTER ...]
+For every reference (the controller suite of tests/helpers/reference_suite.py and, beside
+../shared, the six CMU captures retargeted by both retargeters) and every policy that applies
+(``wbc``, ``pd``, and the trained ``holosoma_loco`` when its weights are in the cache), one
+rollout with the stance blends, as the verifier runs it. Printed per row: upright, tracked by
+the paper's criterion and by the strict one, the paper's gate, e (rad), the horizontal base
+error mean/max (m), travel achieved / asked, the policy's reference-clock lag at the end (s),
+the start deviation (rad) and CPU seconds per rollout. Then a summary per policy.
+Deterministic: the same figures on every run (CPU times aside).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from s3.g1_model import G1Model, load_g1
+from s3.policies.base import Policy, PolicyError
+from s3.policies.registry import make_policy
+from s3.robot_reference import RobotReference
+from s3_generator.backends import make_backend
+from s3_retarget.registry import make_retargeter
+from s3_verifier.rollout import RolloutResult, rollout_batch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests" / "helpers"))
+from reference_suite import suite  # noqa: E402
+
+CMU = ROOT.parent / "shared" / "data" / "cmu"
+CMU_CLIPS = ("07_01", "09_01", "13_32", "16_27", "111_10", "111_37")
+RETARGETERS = ("direction", "position")
+POLICIES = ("wbc", "pd", "holosoma_loco")
+
+
+def cmu_references(g1: G1Model) -> list[tuple[str, RobotReference]]:
+    """The CMU captures retargeted by each retargeter (empty without ../shared)."""
+    if not CMU.is_dir():
+        print(f"(no {CMU}: the real captures are skipped)")
+        return []
+    backend = make_backend("file", roots=[str(CMU)])
+    clips = [(name, backend.generate(str(CMU / f"{name}.bvh"), 0)) for name in CMU_CLIPS]
+    rows = []
+    for r in RETARGETERS:
+        retargeter = make_retargeter(r, g1)
+        rows += [(f"cmu {name} {r[:3]}", retargeter.retarget(clip)) for name, clip in clips]
+    return rows
+
+
+def policies(g1: G1Model) -> list[Policy]:
+    out = []
+    for name in POLICIES:
+        try:
+            out.append(make_policy(name, g1=g1))
+        except PolicyError as exc:  # a missing asset is reported, not fatal
+            print(f"(policy {name} skipped: {exc})")
+    return out
+
+
+def _f(x: float, digits: int = 2) -> str:
+    return "-" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
+
+
+def row(name: str, res: RolloutResult) -> str:
+    v = res.verdict
+    yes = lambda b: "yes" if b else "no"  # noqa: E731
+    return (f"{name:<22} {res.policy:<13} {yes(v.upright):>3} {yes(v.tracked):>4} "
+            f"{yes(v.tracked_strict):>6} {v.gate_name:>7} {_f(v.tracking_error, 3):>6} "
+            f"{_f(v.base_error_mean):>5} {_f(v.base_error_max):>5} {_f(v.travel_ratio):>6} "
+            f"{_f(res.reference_lag, 1):>5} {_f(v.start_deviation):>5} {_f(res.cpu_seconds):>5}"
+            + (f"  fell in {v.failed_part} at {v.time_of_fall:.1f} s" if not v.upright else ""))
+
+
+def main() -> None:
+    g1 = load_g1()
+    only = sys.argv[1:]
+    refs = [(n, r) for n, r in list(suite(g1)) + cmu_references(g1)
+            if not only or any(o in n for o in only)]
+    print(f"{'reference':<22} {'policy':<13} {'up':>3} {'trk':>4} {'strict':>6} {'gate':>7} "
+          f"{'e':>6} {'be':>5} {'bemax':>5} {'travel':>6} {'lag':>5} {'start':>5} {'cpu':>5}")
+    summary = {}
+    for policy in policies(g1):
+        for name, ref in refs:
+            res = rollout_batch(g1, policy, [ref])[0]
+            print(row(name, res), flush=True)
+            summary.setdefault(policy.name, []).append(res)
+    print()
+    for name, results in summary.items():
+        v = [r.verdict for r in results]
+        cpu = np.array([r.cpu_seconds for r in results])
+        print(f"{name}: {len(v)} rollouts, upright {sum(x.upright for x in v)}, tracked "
+              f"{sum(x.tracked for x in v)}, strictly tracked {sum(x.tracked_strict for x in v)}, "
+              f"PASS {sum(x.gate == 0 for x in v)}; CPU per rollout median {np.median(cpu):.2f} s "
+              f"(min {cpu.min():.2f}, max {cpu.max():.2f}; goal 0.3 s)")
+
+
+if __name__ == "__main__":
+    main()
