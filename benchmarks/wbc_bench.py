@@ -1,10 +1,15 @@
-"""Benchmark of the ``wbc`` whole-body controller against the naive ``pd`` policy (issue 6).
+"""Benchmark of the ``wbc`` whole-body controller against the naive ``pd`` policy (issues 6, 13).
 
-Run: ./s3 bench wbc
-For each reference of a fixed suite (built here, deterministic) it rolls out ``wbc`` and ``pd``
-(stance blends included, as the verifier does) and prints upright, tracked, e (rad, mean joint
-error over the clip), min pelvis height (m), CPU seconds per rollout and, for wbc, the number of
-ticks whose QP failed and fell back to PD.
+Run: ./s3 bench wbc [--legacy] [--no-pd] [name filter ...]
+For each reference of a fixed suite (built here, deterministic), the procedural locomotion
+candidates and the real CMU captures in ../shared/data/cmu (direction and position matching;
+skipped with a note when absent), it rolls out ``wbc`` and ``pd`` (stance blends included, as the
+verifier does) and prints upright, tracked, e (rad, mean joint error over the clip), the base
+error (m, horizontal pelvis distance to the reference, mean / max), travel achieved / asked (m),
+the controller's clock lag at the end (s), CPU seconds per rollout and the number of ticks whose
+QP failed. ``--legacy``: also the older design of ``wbc`` (weight-share CoM target, capture
+steps, lift-off gate with clock pause, the contact schedule over the clip's lowest sole) beside
+the current one, for before/after comparisons.
 
 Upper-body and squat references are synthetic (default stance plus cosine profiles, base height
 from forward kinematics so the soles stay on the floor); locomotion, bending and jumping come
@@ -19,49 +24,65 @@ import time
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from s3.g1_model import load_g1
 
 from s3.policies.pd import PDPolicy
-from s3.policies.wbc import WBCPolicy
+from s3.policies.wbc import WBCConfig, WBCPolicy
 from s3_verifier.rollout import rollout_batch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "helpers"))
-from reference_suite import suite  # noqa: E402
+from reference_suite import CMU_CLIPS, cmu_capture, procedural, suite  # noqa: E402
+
+LEGACY = WBCConfig(planner=False, schedule=None)
+
+
+def references(g1) -> list[tuple[str, object]]:
+    rows = list(suite(g1)) + [(f"proc {n}", r) for n, r in procedural(g1)]
+    for clip in CMU_CLIPS:
+        for method in ("direction", "position"):
+            try:
+                rows.append((f"cmu {clip} {method[:3]}", cmu_capture(g1, clip, method)))
+            except FileNotFoundError as e:
+                print(f"(skipped the CMU captures: {e})")
+                return rows
+    return rows
+
+
+def cell(res, policy) -> str:
+    v = res.verdict
+    travel = f"{v.travel_achieved:4.2f}/{v.travel_asked:4.2f}"
+    out = (f"{str(v.upright):>5} {str(v.tracked):>5} {v.tracking_error:5.3f} "
+           f"{v.base_error_mean:4.2f}/{v.base_error_max:4.2f} {travel:>9} "
+           f"{res.reference_lag:4.2f} {res.cpu_seconds:4.2f}")
+    if isinstance(policy, WBCPolicy):
+        out += f" {int(policy.infeasible_count[0]):>3}"
+    return out
 
 
 def main() -> None:
+    args = sys.argv[1:]
+    legacy, with_pd = "--legacy" in args, "--no-pd" not in args
+    only = [a for a in args if not a.startswith("--")]
     g1 = load_g1()
-    only = sys.argv[1:]
-    rows = [(n, r) for n, r in suite(g1) if not only or any(o in n for o in only)]
-    print(f"{'reference':<18} {'s':>5} {'ref m':>5} {'ref yaw':>7} | {'wbc: up':>7} {'trk':>5} "
-          f"{'e':>6} {'minz':>6} {'cpu':>5} {'qpfail':>6} {'m':>5} {'yaw':>5} | {'pd: up':>6} "
-          f"{'trk':>5} {'e':>6} {'minz':>6} {'cpu':>5}")
+    rows = [(n, r) for n, r in references(g1) if not only or any(o in n for o in only)]
+    columns = "   up   trk     e  base m/max  travel m  lag   cpu"
+    header = f"{'reference':<34} | wbc:{columns} qpf"
+    if legacy:
+        header += f" | wbc (legacy):{columns} qpf"
+    if with_pd:
+        header += f" | pd:{columns}"
+    print(header)
     for name, ref in rows:
-        cells = []
-        for policy in (WBCPolicy(g1), PDPolicy()):
-            res = rollout_batch(g1, policy, [ref])[0]
-            v = res.verdict
-            cell = f"{str(v.upright):>7} {str(v.tracked):>5} {v.tracking_error:6.3f} " \
-                   f"{v.min_pelvis_height:6.3f} {res.cpu_seconds:5.2f}"
-            if isinstance(policy, WBCPolicy):
-                travel = np.linalg.norm(res.achieved_base_pos[-1, :2] - res.achieved_base_pos[0, :2])
-                cell += f" {int(policy.infeasible_count[0]):>6} {travel:5.2f} " \
-                        f"{_yaw_change(res.achieved_base_quat):5.0f}"
-            cells.append(cell)
-        ref_travel = np.linalg.norm(ref.base_pos[-1, :2] - ref.base_pos[0, :2])
-        print(f"{name:<18} {ref.duration:5.1f} {ref_travel:5.2f} {_yaw_change(ref.base_quat):7.0f} | "
-              f"{cells[0]} | {cells[1]}", flush=True)
-    print("s: clip seconds; ref m / m: horizontal pelvis travel of the reference / of the wbc "
-          "rollout; yaw: deg heading change; cpu: s CPU per rollout incl. the 3 s blend-in and "
-          "2 s blend-out; e: rad, mean joint error over the clip (over all frames when the "
-          "robot fell before the clip); qpfail: ticks whose QP failed")
-
-
-def _yaw_change(quat_wxyz: np.ndarray) -> float:
-    yaw = Rotation.from_quat(quat_wxyz, scalar_first=True).as_euler("ZYX")[:, 0]
-    return float(np.degrees(np.unwrap(yaw)[-1] - yaw[0]))
+        policies = [WBCPolicy(g1)] + ([WBCPolicy(g1, LEGACY)] if legacy else []) + \
+                   ([PDPolicy()] if with_pd else [])
+        cells = [cell(rollout_batch(g1, p, [ref])[0], p) for p in policies]
+        print(f"{name:<34} | " + " | ".join(cells), flush=True)
+    print("e: rad, mean joint error over the clip (over all frames when the robot fell before "
+          "the clip); base: m, horizontal pelvis error to the reference, mean/max over what ran; "
+          "travel: m, horizontal pelvis path achieved/asked from the clip's first to last frame; "
+          "lag: s the controller's reference clock is behind at the end; cpu: s CPU per rollout "
+          "incl. the 3 s blend-in and 2 s blend-out; qpf: ticks whose QP failed")
 
 
 if __name__ == "__main__":

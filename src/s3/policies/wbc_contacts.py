@@ -32,7 +32,7 @@ class ContactScheduleConfig:
     """
 
     ground_window: float = 1.0
-    height: float = 0.05
+    height: float = 0.03
     speed: float = 0.5
     flight_height: float = 0.06
     min_swing: float = 0.06
