@@ -137,10 +137,13 @@ def _capture(g1, clip):
         pytest.skip(f"real captures need ../shared/data/cmu: {e}")
 
 
-@pytest.mark.xfail(strict=True, reason="known limit: the 1 m/s walks fall at their 3rd to 5th "
-                   "step (07_01 at 5.0 s, 16_27 at 5.0 s of the timeline): the swing foot "
-                   "lands 1-3 frames late and short of the step the DCM needs, the robot lags "
-                   "0.2-0.3 m and the next stance starts with the DCM outside the sole")
+@pytest.mark.xfail(strict=True, reason=(
+    "known limit (issue 13): 07_01 (1 m/s): touchdowns 3, 7, 10 frames late, the forward DCM "
+    "error at touchdown -0.24, -0.39, -0.91 m while the footholds land only -0.18, -0.24, "
+    "-0.43 m behind the reference's, so the lag doubles each step until a stance starts with "
+    "the DCM outside the sole (falls at 5.2 s of the timeline); 16_27: in the turn the second "
+    "right touchdown is 13 frames late, the DCM runs 0.31 m ahead and the next left foothold "
+    "would have to cross (falls at 4.6 s)"))
 @pytest.mark.parametrize("clip", ["07_01", "16_27"])
 def test_real_capture_walks_upright_near_the_reference(g1, clip):
     res = rollout_batch(g1, WBCPolicy(g1), [_capture(g1, clip)])[0]
