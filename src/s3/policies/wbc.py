@@ -39,20 +39,31 @@ which is accurate at the speeds the verifier cares about):
   legs weakly (their motion is set by the feet, CoM and pelvis tasks; the leg term is a
   posture regulariser).
 
-Forward capture stepping: the swing foot's forward placement (along the heading) follows the
-DCM predicted at its touchdown (LIPM about the stance sole), so a robot that walks slower than
-its reference takes shorter steps instead of over-reaching and falling backwards; in single
-support the CoP is projected onto the stance sole polygon (``cop_hull_single``).
+Locomotion (``planner``, the default): the controller keeps the reference's clock (it never
+pauses, ``reference_lag`` stays 0). The contact schedule is derived once, at ``reset``, from the
+reference (``wbc_contacts``: a foot is in contact where its sole is within 3 cm of the local
+ground, the lowest sole nearby, and moves slower than 0.5 m/s; a walk has no flight phase; very
+short phases are merged). Each tick the CoP is planned over the next ``preview`` s: the
+reference's footholds (widened to ``min_step_width`` where it walks on a line or crosses its
+legs), each moved by its foot's offset (a stance foot's actual one, a swing foot's planned
+correction; later phases keep less of it along the heading, ``offset_decay``), and the DCM
+target is the bounded LIPM DCM of that plan (``wbc_dcm``), kept inside the support in double
+support (``dcm_lead_double``). The CoP that tracks it, p_plan + (1 + dcm_gain)(xi - xi_plan), is
+clamped into the support. A swing foot lands, at the reference's touchdown time, on the reference's
+foothold moved by the stance foot's offset and by the DCM error predicted at touchdown
+(``wbc_footsteps``, LIPM about the stance sole), along a straight path from where it lifted off,
+at the reference's swing height brought down onto the floor at the touchdown. In the simulation
+a foot is a stance foot when the schedule says so AND it touches (or is within ``touch_margin``
+of) the floor; a foot the schedule releases stays planted while the other has not landed.
 
-Contacts: a foot-contact schedule is derived once, at ``reset``, from the reference (forward
-kinematics of every reference frame: a foot is in contact where its lowest sole point is within
-``contact_height`` of the floor (z = 0) and it moves slower than ``contact_speed``); in the
-simulation a foot is a stance foot when the schedule says so AND it actually touches (or is
-within ``touch_margin`` of) the floor. Lift-off gate: a foot the schedule releases stays planted
-while the other foot has not landed, or while the DCM is not yet well inside the other foot's
-sole (``liftoff_margin_x``; meanwhile the DCM is driven to that region, ``held_to_next_foot``);
-meanwhile the controller's reference clock pauses (at most ``max_pause`` s per lift-off), so the
-swing starts where the reference's does.
+The older design (``planner=False``, ``schedule=None``): the CoM target is the actual sole
+centres weighted by the weight shares the schedule previews (``com_lookahead``); swing feet
+follow the reference foot shifted by the stance feet's offset, moved by lateral and forward
+capture steps (``step_gain``, ``step_gain_x``); the schedule is taken over the floor with
+``contact_height`` / ``contact_speed``; a lift-off gate keeps a foot planted until the DCM is
+well onto the other sole (``liftoff_margin_x``) and meanwhile pauses the reference clock (at
+most ``max_pause`` s per lift-off). In single support the CoP is projected onto the stance sole
+polygon (``cop_hull_single``) in both designs.
 
 Actuation: ``tau_ff`` = QP torque minus the low-gain PD term at the current state, and the PD
 targets are the reference joints with ``pd_gain_fraction`` of SONIC's kp/kd. At the tick the
@@ -61,8 +72,9 @@ steps) the low-gain PD adds joint stiffness and damping toward the reference, wh
 held torque from drifting the robot away (pure torque held open-loop for 20 ms is less robust).
 
 Rate: 50 Hz, the verifier's control rate (the rollout holds each command for 4 physics steps);
-one QP per robot per tick, ~0.7 ms CPU with its assembly (daqp itself ~0.1 ms), so a 5 s clip
-(10 s simulated with the stance blends) costs ~0.6-0.9 s CPU, physics included.
+one QP per robot per tick, ~1 ms CPU with its assembly and the plan (daqp itself well under
+0.1 ms); a 5 s clip (10 s simulated with the stance blends) costs ~0.6-0.75 s CPU, of which the
+2000 physics steps are ~0.19 s.
 """
 
 from __future__ import annotations
@@ -825,23 +837,10 @@ class WBCPolicy(Policy):
             # squats): the CoP is their centre and the bounded DCM sits on it.
             centre = np.tile(0.5 * (self._sole_centre(d, 0) + self._sole_centre(d, 1)), (idx.size, 1))
             return centre, centre
-        total = np.zeros((idx.size, 2))
-        heading = rob.ref.base_quat[k]
-        yaw = 2.0 * np.arctan2(heading[3], heading[0])
-        fwd = np.array([np.cos(yaw), np.sin(yaw)])
-        lat = np.array([-fwd[1], fwd[0]])
-        keep_fwd, keep_lat = 1.0 - self.config.offset_decay, 1.0 - self.config.offset_decay_lateral
-        for s in (0, 1):
-            # Later phases keep less of the offset: the plan leads the robot back onto the
-            # reference's path, the DCM error it then sees shortens or lengthens the steps.
-            later = np.maximum(ph[:, s] - kin.upcoming[k, s], 0)[:, None]
-            off = rob.offset[s]
-            pos = (kin.footholds[s][np.clip(ph[:, s], 0, len(kin.footholds[s]) - 1)]
-                   + (off @ fwd) * keep_fwd ** later * fwd + (off @ lat) * keep_lat ** later * lat)
-            total += (ph[:, s, None] >= 0) * pos
-        count = (ph >= 0).sum(axis=1)[:, None]
-        cop = np.where(count > 0, total / np.maximum(count, 1),
-                       kin.com[idx, :2] + rob.offset.mean(axis=0))
+        yaw = 2.0 * np.arctan2(rob.ref.base_quat[k, 3], rob.ref.base_quat[k, 0])
+        cop = wbc_dcm.planned_cop(ph, kin.footholds, rob.offset, kin.upcoming[k], yaw,
+                                  1.0 - self.config.offset_decay,
+                                  1.0 - self.config.offset_decay_lateral, kin.com[idx, :2])
         now = [self._sole_centre(d, s) for s in (0, 1) if stance[s]]
         if now:
             cop[0] = np.mean(now, axis=0)
