@@ -4,7 +4,9 @@ Run: ./s3 bench verdict [NAME-FILTER ...]
 For every reference (the controller suite of tests/helpers/reference_suite.py and, beside
 ../shared, the six CMU captures retargeted by both retargeters) and every policy that applies
 (``wbc``, ``pd``, and the trained ``holosoma_loco`` when its weights are in the cache), one
-rollout with the stance blends, as the verifier runs it. Printed per row: upright, tracked by
+rollout with the stance blends, as the verifier runs it. With the holosoma weights the trained
+tracker's embedded dance (131.5 s) is one more reference, and ``holosoma_wbt`` runs on it (the
+only motion it was trained for). Printed per row: upright, tracked by
 the paper's criterion and by the strict one, the paper's gate, e (rad), the horizontal base
 error mean/max (m), travel achieved / asked, the policy's reference-clock lag at the end (s),
 the start deviation (rad) and CPU seconds per rollout. Then a summary per policy.
@@ -34,7 +36,10 @@ from reference_suite import suite  # noqa: E402
 CMU = ROOT.parent / "shared" / "data" / "cmu"
 CMU_CLIPS = ("07_01", "09_01", "13_32", "16_27", "111_10", "111_37")
 RETARGETERS = ("direction", "position")
-POLICIES = ("wbc", "pd", "holosoma_loco")
+POLICIES = ("wbc", "pd", "holosoma_loco", "holosoma_wbt")
+DANCE = "holosoma dance (embedded)"
+ONLY_ON = {"holosoma_wbt": (DANCE,)}
+"""Policies that apply to some references only."""
 
 
 def cmu_references(g1: G1Model) -> list[tuple[str, RobotReference]]:
@@ -49,6 +54,11 @@ def cmu_references(g1: G1Model) -> list[tuple[str, RobotReference]]:
         retargeter = make_retargeter(r, g1)
         rows += [(f"cmu {name} {r[:3]}", retargeter.retarget(clip)) for name, clip in clips]
     return rows
+
+
+def dance_reference(tracker: Policy | None) -> list[tuple[str, RobotReference]]:
+    """The trained tracker's embedded clip, when its weights are there."""
+    return [] if tracker is None else [(DANCE, tracker.embedded_reference())]
 
 
 def policies(g1: G1Model) -> list[Policy]:
@@ -68,7 +78,7 @@ def _f(x: float, digits: int = 2) -> str:
 def row(name: str, res: RolloutResult) -> str:
     v = res.verdict
     yes = lambda b: "yes" if b else "no"  # noqa: E731
-    return (f"{name:<22} {res.policy:<13} {yes(v.upright):>3} {yes(v.tracked):>4} "
+    return (f"{name[:26]:<26} {res.policy:<13} {yes(v.upright):>3} {yes(v.tracked):>4} "
             f"{yes(v.tracked_strict):>6} {v.gate_name:>7} {_f(v.tracking_error, 3):>6} "
             f"{_f(v.base_error_mean):>5} {_f(v.base_error_max):>5} {_f(v.travel_ratio):>6} "
             f"{_f(res.reference_lag, 1):>5} {_f(v.start_deviation):>5} {_f(res.cpu_seconds):>5}"
@@ -78,13 +88,17 @@ def row(name: str, res: RolloutResult) -> str:
 def main() -> None:
     g1 = load_g1()
     only = sys.argv[1:]
-    refs = [(n, r) for n, r in list(suite(g1)) + cmu_references(g1)
+    pols = policies(g1)
+    tracker = next((p for p in pols if p.name == "holosoma_wbt"), None)
+    refs = [(n, r) for n, r in list(suite(g1)) + cmu_references(g1) + dance_reference(tracker)
             if not only or any(o in n for o in only)]
-    print(f"{'reference':<22} {'policy':<13} {'up':>3} {'trk':>4} {'strict':>6} {'gate':>7} "
+    print(f"{'reference':<26} {'policy':<13} {'up':>3} {'trk':>4} {'strict':>6} {'gate':>7} "
           f"{'e':>6} {'be':>5} {'bemax':>5} {'travel':>6} {'lag':>5} {'start':>5} {'cpu':>5}")
     summary = {}
-    for policy in policies(g1):
+    for policy in pols:
         for name, ref in refs:
+            if policy.name in ONLY_ON and name not in ONLY_ON[policy.name]:
+                continue
             res = rollout_batch(g1, policy, [ref])[0]
             print(row(name, res), flush=True)
             summary.setdefault(policy.name, []).append(res)
