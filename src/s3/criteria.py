@@ -39,7 +39,8 @@ EXPORT_FLOOR = 0.5               # m: the simulated pelvis stays above this for 
 # Strict criterion (S3's, not the paper's): base tracking
 STRICT_BASE_ERROR = 0.30         # m: horizontal pelvis error bound, every frame that ran
 STRICT_HEADING_ERROR = np.radians(30.0)  # rad: heading (yaw) error bound, every frame
-TRAVEL_MIN_ASKED = 0.10          # m: below this the travel ratio is undefined (NaN)
+TRAVEL_MIN_ASKED = 0.50          # m: below this the travel ratio is undefined (NaN): a clip that
+                                 # asks less is not locomotion (a squat shifts the pelvis 0.2 m)
 TRAVEL_SMOOTHING_SECONDS = 1.0   # s: paths are averaged over this window first (a gait cycle:
                                  # the pelvis's step-to-step sway is not travel)
 
