@@ -40,3 +40,12 @@ def test_missing_package_names_the_fix():
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert done.returncode == 1
     assert "the package 'mujoco' is missing" in done.stderr and "./s3 setup" in done.stderr
+
+
+def test_bench_passes_its_arguments_to_the_script(tmp_path, monkeypatch):
+    from s3 import cli
+    calls = []
+    monkeypatch.setattr(cli.subprocess, "call", lambda argv, cwd: calls.append(argv) or 0)
+    assert cli.cmd_bench(["verdict", "walk", "--x"]) == 0
+    assert calls[0][1].endswith("benchmarks/verdict_bench.py") and calls[0][2:] == ["walk", "--x"]
+    assert cli.cmd_bench(["no_such_bench"]) == 2 and len(calls) == 1

@@ -40,7 +40,7 @@ COMMANDS: dict[str, str] = {
     "demo": "run the main job on the embedded defaults (what exists of the pipeline, end to end)",
     "test": "run all tests (extra arguments go to pytest)",
     "launch": "start the nodes of a launch file: ./s3 launch FILE.yaml",
-    "bench": "run a benchmark script and print its figures: ./s3 bench NAME (benchmarks/NAME_bench.py)",
+    "bench": "run a benchmark script and print its figures: ./s3 bench NAME [ARGS...] (benchmarks/NAME_bench.py)",
     "prompt": "send a prompt to the running graph (the /s3/execute action): "
               "./s3 prompt TEXT [--n 8] [--dry-run] [--wait]",
     "export": "write a session's selected clips as SONIC reference motions: "
@@ -51,6 +51,8 @@ COMMANDS: dict[str, str] = {
     "replay": "per executed clip of a recorded log, the verifier's simulated tracking error and "
               "tilt beside the executed ones, plots and a report: "
               "./s3 replay LOG [--labels FILE] [--out DIR]",
+    "console": "the operator console, a web page on the running graph (starts ./s3 up when "
+               "none runs): ./s3 console [--host H] [--port P] [--token T] [--no-graph]",
     "setup": "only create or update the environment and the build",
 }
 

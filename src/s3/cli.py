@@ -19,7 +19,7 @@ from s3.errors import S3Error
 
 NOT_YET = (
     ("jumps under the whole-body controller (it falls on landing)", "issue 13"),
-    ("the operator console", "issue 14"),
+    ("the operator console's 3D view of a candidate (the console serves the rest)", "issue 14"),
 )
 
 
@@ -41,11 +41,12 @@ def cmd_test(args: list[str]) -> int:
 def cmd_bench(args: list[str]) -> int:
     root = repo_root()
     names = sorted(p.stem.removesuffix("_bench") for p in (root / "benchmarks").glob("*_bench.py"))
-    if len(args) != 1 or args[0] not in names:
-        print(f"usage: ./s3 bench NAME, NAME one of: {', '.join(names)}", file=sys.stderr)
+    if not args or args[0] not in names:
+        print(f"usage: ./s3 bench NAME [ARGS...], NAME one of: {', '.join(names)}",
+              file=sys.stderr)
         return 2
-    return subprocess.call([sys.executable, str(root / "benchmarks" / f"{args[0]}_bench.py")],
-                           cwd=root)
+    return subprocess.call([sys.executable, str(root / "benchmarks" / f"{args[0]}_bench.py"),
+                            *args[1:]], cwd=root)
 
 
 def cmd_launch(args: list[str]) -> int:
@@ -360,8 +361,30 @@ def cmd_replay(args: list[str]) -> int:
     return command.run(args)
 
 
+def cmd_console(args: list[str]) -> int:
+    """The operator console (s3_ros.console_node); starts ``./s3 up`` first when no graph of
+    this checkout runs (--no-graph: use a graph elsewhere on the ROS domain)."""
+    if args in (["-h"], ["--help"]):
+        print(COMMANDS["console"])
+        return 0
+    graph = None
+    if "--no-graph" in args:
+        args = [a for a in args if a != "--no-graph"]
+    elif _up_health() is None:
+        print("./s3 console: no graph runs here; starting ./s3 up", flush=True)
+        graph = subprocess.Popen([sys.executable, "-m", "s3.cli", "up"])
+    try:
+        return subprocess.call([sys.executable, "-m", "s3_ros.console_node", *args])
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        if graph is not None:
+            graph.send_signal(2)  # SIGINT: ./s3 up stops its nodes
+            graph.wait()
+
+
 def main(argv: list[str]) -> int:
-    handlers = {"test": cmd_test, "demo": cmd_demo, "launch": cmd_launch, "bench": cmd_bench,
+    handlers = {"console": cmd_console, "test": cmd_test, "demo": cmd_demo, "launch": cmd_launch, "bench": cmd_bench,
                 "prompt": cmd_prompt, "export": cmd_export, "up": cmd_up, "status": cmd_status,
                 "replay": cmd_replay}
     if not argv or argv[0] not in COMMANDS or argv[0] not in handlers:
