@@ -1,0 +1,167 @@
+"""console: the operator console's process: a ROS node that talks to the graph through its
+public interfaces only, and the web page (``s3.console_server``) that shows it.
+
+    python -m s3_ros.console_node [--host 127.0.0.1] [--port 8080] [--token T]
+
+Interfaces used: the ``/s3/execute`` action (goals, feedback, results), ``/s3/bridge/state``,
+the services ``/s3/bridge/arm`` and ``/s3/bridge/estop``, and the parameter services of the
+recorder and the selector (the MCAP folder and the session folder). So it works against a
+graph on another host of the same ROS domain. Bound to an address other than loopback it asks
+for a token on every request (``s3.console_access``); it prints the page's address.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import sys
+import threading
+
+import rclpy
+from rcl_interfaces.srv import GetParameters
+from rclpy.action import ActionClient
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from s3_msgs.action import ExecutePrompt
+from s3_msgs.msg import BridgeState, Option, PromptRequest
+from s3_msgs.srv import SetArmed
+from std_srvs.srv import Trigger
+
+from s3.console_access import Access
+from s3.console_queue import BRIDGE_STATES, ConsoleQueue, RequestView
+from s3.console_server import page_url, run_server
+from s3.launcher import READY_MARKER
+
+from s3_ros.convert import outcome_from_message
+from s3_ros.node_runner import LATCHED
+
+SERVICE_WAIT_S = 2.0
+"""How long an operator command waits for its service to appear before it is reported absent."""
+PARAMETER_SOURCES = {"mcap": ("recorder", "output"), "session_dir": ("selector", "session_dir")}
+"""What the page shows of the session, read from these nodes' parameters."""
+
+
+class ConsoleNode(Node):
+    def __init__(self, queue: ConsoleQueue) -> None:
+        super().__init__("console")
+        self.queue = queue
+        self.action = ActionClient(self, ExecutePrompt, "/s3/execute")
+        self.arm_client = self.create_client(SetArmed, "/s3/bridge/arm")
+        self.estop_client = self.create_client(Trigger, "/s3/bridge/estop")
+        self.create_subscription(BridgeState, "/s3/bridge/state", self.on_bridge_state, LATCHED)
+        self.info: dict[str, str] = {}
+        self.param_clients = {key: self.create_client(GetParameters, f"/{node}/get_parameters")
+                              for key, (node, _) in PARAMETER_SOURCES.items()}
+        self.create_timer(1.0, self.ask_session_info)
+
+    # --- what the graph tells ------------------------------------------------------------
+
+    def on_bridge_state(self, msg: BridgeState) -> None:
+        self.queue.on_bridge(state=BRIDGE_STATES.get(msg.state, str(msg.state)),
+                             reason=msg.reason, estop_latched=msg.estop_latched,
+                             robot=msg.robot, policy=msg.policy, request_id=msg.request_id,
+                             lowstate_age=float(msg.lowstate_age),
+                             commands_sent=int(msg.commands_sent),
+                             clips_refused=int(msg.clips_refused))
+
+    def ask_session_info(self) -> None:
+        for key, client in self.param_clients.items():
+            if key in self.info or not client.service_is_ready():
+                continue
+            name = PARAMETER_SOURCES[key][1]
+            future = client.call_async(GetParameters.Request(names=[name]))
+            future.add_done_callback(lambda f, key=key: self._got_parameter(key, f))
+
+    def _got_parameter(self, key: str, future) -> None:
+        values = future.result().values if future.result() else []
+        if values and values[0].string_value:
+            self.info[key] = values[0].string_value
+            self.queue.touch()
+
+    def session_info(self) -> dict:
+        return dict(self.info)
+
+    # --- what the operator asks ------------------------------------------------------------
+
+    def send(self, view: RequestView) -> None:
+        """Send ``view`` as an /s3/execute goal; progress and result go to the queue."""
+        if not self.action.wait_for_server(timeout_sec=SERVICE_WAIT_S):
+            self.queue.on_refused(view.request_id, "no selector serves /s3/execute: is the "
+                                  "graph running (./s3 up)?")
+            return
+        goal = ExecutePrompt.Goal(request=PromptRequest(
+            request_id=view.request_id, text=view.text, num_candidates=view.n, seed=view.seed,
+            execute=view.execute, options=[Option(key=k, value=v) for k, v in view.options.items()]))
+
+        def feedback(fb) -> None:
+            s = fb.feedback.status
+            self.queue.on_status(view.request_id, s.node, s.state, s.candidate_index, s.message)
+
+        def accepted(future) -> None:
+            handle = future.result()
+            if not handle.accepted:
+                self.queue.on_refused(view.request_id, "the selector refused the goal")
+                return
+            handle.get_result_async().add_done_callback(done)
+
+        def done(future) -> None:
+            r = future.result().result
+            sel = r.selection
+            chosen = (int(sel.chosen_index), sel.chosen_retargeter) if sel.has_choice else None
+            self.queue.on_result(view.request_id, r.state, r.message,
+                                 [outcome_from_message(m) for m in sel.outcomes], chosen,
+                                 sel.reason)
+
+        self.action.send_goal_async(goal, feedback_callback=feedback).add_done_callback(accepted)
+
+    def set_armed(self, arm: bool) -> None:
+        self._call(self.arm_client, SetArmed.Request(arm=arm), "arm" if arm else "disarm")
+
+    def estop(self) -> None:
+        self._call(self.estop_client, Trigger.Request(), "e-stop")
+
+    def _call(self, client, request, action: str) -> None:
+        if not client.wait_for_service(timeout_sec=SERVICE_WAIT_S):
+            self.queue.note_operator(action, False, f"no bridge serves {client.srv_name}")
+            return
+        client.call_async(request).add_done_callback(
+            lambda f: self.queue.note_operator(action, bool(f.result().success),
+                                               f.result().message))
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="./s3 console", description="the operator console")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; "
+                   "any other asks for a token)")
+    p.add_argument("--port", type=int, default=8080)
+    p.add_argument("--token", default=None, help="the token to ask for (default: a random one "
+                   "when bound to another address than loopback)")
+    return p.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args_all = sys.argv[1:] if argv is None else argv
+    ros_args = rclpy.utilities.remove_ros_args(["console", *args_all])[1:]
+    args = parse_args(ros_args)
+    access = Access(args.host, args.token)
+    rclpy.init(args=["console", *args_all])
+    queue = ConsoleQueue()
+    node = ConsoleNode(queue)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    print(f"{READY_MARKER} console: {page_url(access, args.port)}", flush=True)
+    try:
+        asyncio.run(run_server(node, access, args.port))
+    except KeyboardInterrupt:
+        pass
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
