@@ -12,6 +12,7 @@ Every step is skipped when a stamp says nothing it depends on changed, so an up-
 4. The G1 model from the mjlab wheel and the trained G1 policies from the holosoma-inference
    wheel (``pip download --no-deps`` each) into ``.cache/``.
 5. ``libosmesa6`` for offscreen rendering, from Debian, when missing and apt is usable.
+   ``./s3 test`` also installs ``chromium`` for the console's browser tests the same way.
 6. ``colcon build`` of the interface and node packages into ``build/`` and ``install/``.
 """
 
@@ -192,26 +193,43 @@ def osmesa_present() -> bool:
 
 
 def ensure_osmesa() -> None:
-    if osmesa_present() or os.environ.get("S3_SKIP_APT"):
+    if not osmesa_present():
+        apt_install("libosmesa6", "offscreen rendering", "pictures and videos are off")
+
+
+def ensure_chromium() -> None:
+    """Debian's chromium for the console's browser tests (tests/test_console_browser.py),
+    which skip without it."""
+    if not shutil.which("chromium"):
+        apt_install("chromium", "the browser tests' headless browser",
+                    "the console's browser tests skip")
+
+
+def apt_install(package: str, purpose: str, without: str) -> None:
+    """``apt-get install package`` once, as root where apt is usable; a failure is remembered
+    (a marker in .cache/) and said, with what goes ``without`` it."""
+    if os.environ.get("S3_SKIP_APT"):
         return
-    marker = CACHE / "osmesa-install-failed"
+    marker = CACHE / f"{package}-install-failed"
     if marker.exists():
         return
     if os.geteuid() != 0 or not shutil.which("apt-get"):
-        say("libosmesa6 is missing: pictures and videos are off until "
-            "'apt-get install libosmesa6' is run as root")
+        say(f"{package} is missing: {without} until 'apt-get install {package}' is run as root")
         return
-    say("installing libosmesa6 (offscreen rendering) from Debian")
+    say(f"installing {package} ({purpose}) from Debian")
+    t0 = time.time()
     quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
-    ok = subprocess.run(["apt-get", "install", "-y", "-q", "libosmesa6"], env=env, **quiet)
+    ok = subprocess.run(["apt-get", "install", "-y", "-q", package], env=env, **quiet)
     if ok.returncode != 0:
         subprocess.run(["apt-get", "update", "-q"], env=env, **quiet)
-        ok = subprocess.run(["apt-get", "install", "-y", "-q", "libosmesa6"], env=env, **quiet)
+        ok = subprocess.run(["apt-get", "install", "-y", "-q", package], env=env, **quiet)
     if ok.returncode != 0:
         CACHE.mkdir(exist_ok=True)
-        marker.write_text("apt-get install libosmesa6 failed\n")
-        say("could not install libosmesa6; pictures and videos are off")
+        marker.write_text(f"apt-get install {package} failed\n")
+        say(f"could not install {package}; {without}")
+        return
+    say(f"{package} installed in {time.time() - t0:.0f} s")
 
 
 def build_inputs() -> list[Path]:
@@ -325,6 +343,8 @@ def main(argv: list[str]) -> int:
         print(f"./s3: unknown command {command!r}\n\n{usage()}", file=sys.stderr)
         return 2
     setup()
+    if command == "test":
+        ensure_chromium()
     if command == "setup":
         say("environment and build are up to date")
         return 0

@@ -1,0 +1,184 @@
+"""The operator console end to end in a real browser: Debian's headless Chromium driven by
+Playwright against the page served with the simulated-G1 graph (lean: one verifier; the sim's
+elastic band is kept so the test is about the console, not about balance).
+
+Bad input from the page shows its error and sends nothing to the graph; a prompt fills the
+candidate table; arm (with its confirmation), execute once (a second click is refused), and the
+space bar's e-stop latches the bridge in DAMPING. Screenshots go to out/console_browser/.
+"""
+
+import io
+import re
+import shutil
+import socket
+import sys
+import threading
+
+import pytest
+import yaml
+
+from conftest import ROOT
+
+pytest.importorskip("rclpy")
+sync_api = pytest.importorskip("playwright.sync_api", reason="the playwright package is not "
+                               "installed (requirements.txt pins it; ./s3 setup installs it)")
+CHROMIUM = shutil.which("chromium")
+if CHROMIUM is None:
+    pytest.skip("Debian's chromium is not installed (./s3 setup installs it with apt-get when "
+                "it can: as root with apt; else 'apt-get install chromium')",
+                allow_module_level=True)
+
+SHOTS = ROOT / "out" / "console_browser"
+WAIT_MS = 300_000
+"""Generous: on a loaded 2-core machine a dry run of N = 2 takes a minute or more."""
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class GraphWatch:
+    """What reaches the graph, seen from a node of this test: request ids on /s3/status and
+    clips on /s3/clip."""
+
+    def __init__(self):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from s3_msgs.msg import ClipStream, RequestStatus
+
+        from s3_ros.node_runner import RELIABLE
+        rclpy.init()
+        self.node = rclpy.create_node("console_test_watch")
+        self.request_ids: set[str] = set()
+        self.clips: list[str] = []
+        self.node.create_subscription(RequestStatus, "/s3/status",
+                                      lambda m: self.request_ids.add(m.request_id), RELIABLE)
+        self.node.create_subscription(ClipStream, "/s3/clip",
+                                      lambda m: self.clips.append(m.request_id), RELIABLE)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+
+    def stop(self):
+        import rclpy
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown()
+
+
+@pytest.fixture(scope="module")
+def console(tmp_path_factory):
+    from s3.graph import load_config, node_specs
+    from s3.launcher import Launcher, NodeSpec
+    tmp = tmp_path_factory.mktemp("console")
+    params = tmp / "PARAMS.yaml"
+    params.write_text(yaml.safe_dump({
+        "verifiers": 1, "record": True, "record_output": str(tmp / "rec"),
+        "session_dir": str(tmp / "session"),
+        "parameters": {"bridge": {"release_sim_band": False}}}))
+    port = _free_port()
+    specs = node_specs(load_config(params), ROOT)
+    specs.append(NodeSpec(name="console", command=[sys.executable, "-m", "s3_ros.console_node",
+                                                   "--port", str(port)]))
+    out = io.StringIO()
+    launcher = Launcher(specs, out=out)
+    assert launcher.start() is None, out.getvalue()[-4000:]
+    watch = GraphWatch()
+    try:
+        yield f"http://127.0.0.1:{port}/", tmp, watch
+    finally:
+        watch.stop()
+        launcher.stop()
+
+
+@pytest.fixture(scope="module")
+def page(console):
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True)
+        page = browser.new_page(viewport={"width": 1500, "height": 950})
+        page.goto(console[0])
+        sync_api.expect(page.locator("#link-state")).to_have_text("connected", timeout=60_000)
+        yield page
+        browser.close()
+
+
+def _error_after(page, action, text):
+    """Run ``action`` and wait for the page's error box to say ``text``."""
+    page.evaluate("document.getElementById('error').textContent = ''")
+    action()
+    sync_api.expect(page.locator("#error")).to_contain_text(text, timeout=30_000)
+
+
+def test_bad_input_shows_the_error_and_sends_nothing(console, page):
+    _, _, watch = console
+    expect = sync_api.expect
+    expect(page.locator("#bridge-state")).to_have_text("DISARMED", timeout=60_000)
+    page.fill("#text", "")
+    page.fill("#n", "4")
+    _error_after(page, lambda: page.click("#submit"), "the prompt is empty")
+    page.fill("#text", "a person waves")
+    page.fill("#n", "0")
+    _error_after(page, lambda: page.click("#submit"), "N = 0")
+    page.fill("#n", "2")
+    page.fill("#text", "x" * 10_000)
+    _error_after(page, lambda: page.click("#submit"), "the prompt has 10000 characters")
+    _error_after(page, lambda: page.evaluate(
+        "window.consoleSend({op: 'execute', request_id: '0123456789ab'})"), "stale id")
+    page.screenshot(path=str(SHOTS / "bad_input.png"), full_page=True)
+    expect(page.locator("#requests")).to_have_text("none yet")
+    expect(page.locator("#bridge-state")).to_have_text("DISARMED")
+    assert watch.request_ids == set() and watch.clips == []
+
+
+def test_prompt_table_execute_once_and_estop(console, page):
+    _, tmp, watch = console
+    expect = sync_api.expect
+    page.fill("#text", "a person waves")
+    page.fill("#n", "2")
+    page.click("#submit")
+    table = page.locator("table.candidates")
+    expect(table).to_be_visible(timeout=WAIT_MS)
+    expect(table.locator("tr")).to_have_count(1 + 4)  # N = 2 x two retargeters
+    expect(table.locator("tr.chosen")).to_have_count(1)
+    expect(page.locator("#mcap")).to_have_text(str(tmp / "rec"))
+    page.locator("th", has_text="e [rad]").click()
+    expect(page.locator("th", has_text="e [rad]")).to_contain_text("▲")
+    page.screenshot(path=str(SHOTS / "table.png"), full_page=True)
+
+    # Arm, through its confirmation; the bridge may refuse a stale LowState on a loaded host.
+    state = page.locator("#bridge-state")
+    for _ in range(3):
+        page.click("#arm")
+        expect(page.locator("#confirm")).to_have_text("Confirm arm")
+        page.click("#confirm")
+        expect(page.locator("#notices")).to_contain_text("arm: ", timeout=30_000)
+        expect(state).not_to_have_text("DISARMED", timeout=60_000)
+        if state.text_content() in ("ARMING", "ARMED"):
+            break
+        page.click("#disarm")
+        page.click("#confirm")
+        expect(state).to_have_text("DISARMED", timeout=30_000)
+    expect(state).to_have_text("ARMED", timeout=60_000)
+
+    execute = page.locator("button.execute").first
+    execute.click()
+    expect(page.locator("#info")).to_contain_text("sent for execution", timeout=30_000)
+    _error_after(page, execute.click, "executed already")
+    run = page.locator(".req", has_text="execute ·").first
+    expect(run.locator(".state")).to_have_text(re.compile("executing|done"), timeout=WAIT_MS)
+    page.screenshot(path=str(SHOTS / "executing.png"), full_page=True)
+    assert len([r for r in watch.request_ids if r.endswith("-x")]) == 1
+
+    page.mouse.click(1400, 900)  # focus off the text fields: space is the e-stop
+    page.keyboard.press("Space")
+    expect(state).to_have_text("DAMPING", timeout=30_000)
+    expect(page.locator("#bridge-detail")).to_contain_text("E-STOP LATCHED")
+    page.screenshot(path=str(SHOTS / "estop.png"), full_page=True)
+    with page.expect_download() as download:
+        page.click("#log-link")
+    log = download.value.path().read_text()
+    assert '"event": "sent"' in log and '"event": "e-stop"' in log
