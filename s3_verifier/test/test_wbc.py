@@ -113,6 +113,16 @@ def test_walks_forward_on_the_reference_clock(g1):
     assert (policy.infeasible_count == 0).all()
 
 
+def test_walks_forward_at_half_a_metre_per_second(g1):
+    # The faster walk needs on-time touchdowns and footsteps moved by the full DCM error.
+    res = rollout_batch(g1, WBCPolicy(g1), [walk_at(g1, 0.5)])[0]
+    v = res.verdict
+    assert v.upright and v.tracked
+    assert v.base_error_max <= 0.3                    # measured 0.27 m
+    assert v.travel_ratio > 0.8                       # measured 2.30 of 2.54 m
+    assert res.reference_lag == 0.0
+
+
 def test_walks_in_place_without_drifting(g1):
     res = rollout_batch(g1, WBCPolicy(g1), [generated(g1, "a person walks in place", 0)])[0]
     v = res.verdict
@@ -214,3 +224,15 @@ def test_footstep_helpers():
     np.testing.assert_allclose(kept, [0.3, 0.16])          # the left foot kept left of the right
     far = wbc_footsteps.keep_clear(np.array([1.0, 0.2]), np.zeros(2), lat, 1.0, 0.16, 0.6)
     assert abs(np.linalg.norm(far) - 0.6) < 1e-12
+
+
+def test_swing_height_is_down_before_the_scheduled_touchdown():
+    # Peak at half the airborne part, on the floor at ``land``, ``depth`` below it at touchdown.
+    z_mid, v_mid = wbc_footsteps.swing_height(0.425, 0.4, 0.08, 0.85, 0.03)
+    assert abs(z_mid - 0.08) < 1e-12 and abs(v_mid) < 1e-12
+    z_land, _ = wbc_footsteps.swing_height(0.85, 0.4, 0.08, 0.85, 0.03)
+    assert abs(z_land) < 1e-12
+    z_td, v_td = wbc_footsteps.swing_height(1.0, 0.4, 0.08, 0.85, 0.03)
+    assert abs(z_td + 0.03) < 1e-12 and abs(v_td) < 1e-12
+    z_rise, v_rise = wbc_footsteps.swing_height(0.1, 0.4, 0.08, 0.85, 0.03)
+    assert 0.0 < z_rise < 0.08 and v_rise > 0.0

@@ -51,8 +51,11 @@ target is the bounded LIPM DCM of that plan (``wbc_dcm``), kept inside the suppo
 support (``dcm_lead_double``). The CoP that tracks it, p_plan + (1 + dcm_gain)(xi - xi_plan), is
 clamped into the support. A swing foot lands, at the reference's touchdown time, on the reference's
 foothold moved by the stance foot's offset and by the DCM error predicted at touchdown
-(``wbc_footsteps``, LIPM about the stance sole), along a straight path from where it lifted off,
-at the reference's swing height brought down onto the floor at the touchdown. In the simulation
+(``wbc_footsteps``, LIPM about the stance sole; the error is taken against the plan with that
+foot on its uncorrected foothold, ``step_from_nominal``, so the step absorbs all of it), along a
+straight path from where it lifted off that arrives at the touchdown, under a height bump of
+the reference's swing height that is back on the floor at ``swing_land`` of the swing and
+below it by the touchdown (the foot lands on time). In the simulation
 a foot is a stance foot when the schedule says so AND it touches (or is within ``touch_margin``
 of) the floor; a foot the schedule releases stays planted while the other has not landed.
 
@@ -139,7 +142,9 @@ class WBCConfig:
             which for a yawed or stepping foot contains points no contact force can produce;
             in double support the world box (shrunk by cop_margin) is kept.
         sole_margin_x, sole_margin_y: m, the QP's contact points are the sole corners moved
-            this far inwards (the planned CoP keeps off the edges).
+            this far inwards (the planned CoP keeps off the edges). Along the foot 0: a walk
+            that lags needs the CoP on the very heel to accelerate (the 0.5 m/s walk falls
+            with 2 cm).
         liftoff_com_tolerance: m, a foot due to lift stays planted until the CoM and its DCM
             are within this of the other foot's contact-point box (the sole shrunk by
             sole_margin_x/y, and along the foot by liftoff_margin_x), horizontally.
@@ -191,9 +196,22 @@ class WBCConfig:
             (dimensionless per step), so the base converges back onto the reference's path.
         preview: s, horizon of the DCM preview over the planned footholds.
         swing_arrive: the swing foot is over its foothold at this fraction of the swing
-            (dimensionless), then only comes down.
+            (dimensionless), then only comes down. 1: the foot decelerates over the whole swing;
+            an early arrival decelerates the leg hard late in single support, and the angular
+            momentum that takes is paid for by the CoM's forward acceleration (the QP then
+            achieves ~0 of a demanded 1.5 m/s^2 and the walk falls behind its reference).
         swing_lead: s, the swing foot's height follows the reference's this far ahead (the
             foot tracks with a lag; a late touchdown lets the DCM run away).
+        step_from_nominal: True: a swing foot's correction is the predicted DCM error against
+            the plan with that foot on its uncorrected foothold (the full error moves the foot);
+            False: against the plan that already holds the correction (a fixed point at about
+            half the error).
+        swing_land: below 1, the swing sole follows its own height profile instead of the
+            reference's (``wbc_footsteps.swing_height``): a bump of the reference's swing height
+            (within swing_height_min..swing_height_max m) back on the floor at this fraction of
+            the swing, then landing_depth m below it by the scheduled touchdown (touchdowns on
+            time: 0-2 frames late instead of 2-7 on the 0.5 m/s walk). 1: the reference's height
+            brought down onto the floor at the touchdown.
         dcm_lead_double: m, in double support the DCM target stays within this of the support
             box: a reference whose feet slide into a stride during the blend-in (the robot's
             stay put) does not lean the robot past what its first step can catch.
@@ -243,11 +261,11 @@ class WBCConfig:
     max_step_shift_x: float = 0.15
     max_step_time: float = 0.6
     dcm_gain: float = 3.0
-    sole_margin_x: float = 0.02
+    sole_margin_x: float = 0.0
     sole_margin_y: float = 0.01
     cop_margin: float = 0.01
     cop_hull_single: bool = True
-    cop_hull_margin: float = 0.01
+    cop_hull_margin: float = 0.0
     planner: bool = True
     schedule: ContactScheduleConfig | None = field(default_factory=ContactScheduleConfig)
     step_gain_dcm: float = 1.0
@@ -256,9 +274,13 @@ class WBCConfig:
     offset_decay: float = 0.3
     offset_decay_lateral: float = 0.0
     preview: float = 1.5
-    swing_arrive: float = 0.85
+    swing_arrive: float = 1.0
     swing_lead: float = 0.04
     dcm_lead_double: float = -0.02
+    step_from_nominal: bool = True
+    swing_land: float = 0.85
+    swing_height_min: float = 0.04
+    swing_height_max: float = 0.12
 
 
 @dataclass
@@ -765,7 +787,8 @@ class WBCPolicy(Policy):
         tau_full = M @ qdd + h - jtg @ x[:nb]
         self._debug = {"acc_com_des": acc_com, "acc_com": jcom @ qdd, "com": com, "com_des": com_des,
                        "forces": (gblk @ x[:nb]).reshape(-1, 3) if nb else np.zeros((0, 3)),
-                       "tau": tau_full[act_rows], "stance": stance, "vcom": vcom}
+                       "tau": tau_full[act_rows], "stance": stance, "vcom": vcom,
+                       "support": np.array(support_pts), "cop_des": cop if support_pts else None}
         return np.clip(tau_full[act_rows], -self._tau_max, self._tau_max)
 
     def _capture_swing(self, rob: _Robot, d: mujoco.MjData, s: int, k: int, stance: list[bool],
@@ -820,11 +843,12 @@ class WBCPolicy(Policy):
         return (d.xpos[body] + d.xmat[body].reshape(3, 3) @ self._corners[s].mean(axis=0))[:2]
 
     def _plan(self, rob: _Robot, d: mujoco.MjData, k: int, stance: list[bool],
-              omega: float) -> tuple[np.ndarray, np.ndarray]:
+              omega: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The planned CoP (H, 2) m and DCM (H, 2) m over the next ``preview`` s (world xy):
         each reference contact phase moved by its foot's offset (a stance foot's actual offset
         from the reference's foothold, a swing foot's planned correction), the CoP now the
-        centre of the actual stance soles."""
+        centre of the actual stance soles; and the nominal DCM (H, 2) m, the same plan with each
+        swing foot on its uncorrected foothold (``step_from_nominal``)."""
         kin = rob.kin
         t = kin.contact.shape[0]
         for s in (0, 1):
@@ -836,15 +860,30 @@ class WBCPolicy(Policy):
             # Both feet stay on their current footholds over the window (standing, arm motions,
             # squats): the CoP is their centre and the bounded DCM sits on it.
             centre = np.tile(0.5 * (self._sole_centre(d, 0) + self._sole_centre(d, 1)), (idx.size, 1))
-            return centre, centre
+            return centre, centre, centre
         yaw = 2.0 * np.arctan2(rob.ref.base_quat[k, 3], rob.ref.base_quat[k, 0])
-        cop = wbc_dcm.planned_cop(ph, kin.footholds, rob.offset, kin.upcoming[k], yaw,
-                                  1.0 - self.config.offset_decay,
-                                  1.0 - self.config.offset_decay_lateral, kin.com[idx, :2])
-        now = [self._sole_centre(d, s) for s in (0, 1) if stance[s]]
-        if now:
-            cop[0] = np.mean(now, axis=0)
-        return cop, wbc_dcm.preview_dcm(cop, omega, rob.ref.fps)
+        cfg = self.config
+
+        def dcm_of(offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            cop = wbc_dcm.planned_cop(ph, kin.footholds, offset, kin.upcoming[k], yaw,
+                                      1.0 - cfg.offset_decay, 1.0 - cfg.offset_decay_lateral,
+                                      kin.com[idx, :2])
+            now = [self._sole_centre(d, s) for s in (0, 1) if stance[s]]
+            if now:
+                cop[0] = np.mean(now, axis=0)
+            return cop, wbc_dcm.preview_dcm(cop, omega, rob.ref.fps)
+
+        cop, dcm = dcm_of(rob.offset)
+        swing = [s for s in (0, 1) if not stance[s] and stance[1 - s]]
+        if not (cfg.step_from_nominal and swing):
+            return cop, dcm, dcm
+        # The footstep correction compares the predicted DCM with the plan in which the swing
+        # foot lands uncorrected: measured against the corrected plan, whose DCM moves with the
+        # correction, the step would absorb only part of the error.
+        nominal = rob.offset.copy()
+        for s in swing:
+            nominal[s] = (1.0 - cfg.offset_decay) * rob.offset[1 - s]
+        return cop, dcm, dcm_of(nominal)[1]
 
     def _planned_swing(self, rob: _Robot, d: mujoco.MjData, s: int, k: int, stance: list[bool],
                        xi: np.ndarray, omega: float, rot_pelvis: np.ndarray,
@@ -867,7 +906,7 @@ class WBCPolicy(Policy):
         pivot = self._sole_centre(d, o)
         t_rem = min(td - k, cfg.max_step_time * rob.ref.fps) / rob.ref.fps
         xi_td = wbc_dcm.predicted_dcm(xi, pivot, omega, t_rem)
-        xi_plan = plan[1][min(td - k, len(plan[1]) - 1)]
+        xi_plan = plan[2][min(td - k, len(plan[2]) - 1)]
         lat = rot_pelvis[:2, 1] / max(np.linalg.norm(rot_pelvis[:2, 1]), 1e-6)
         side = 1.0 if s == 0 else -1.0
         j = min(int(kin.upcoming[k, s]), len(kin.footholds[s]) - 1)
@@ -887,8 +926,18 @@ class WBCPolicy(Policy):
             rob.lift_pos[s], target, progress, span / rob.ref.fps, cfg.swing_arrive)
         # The reference's foot is still above the floor where the schedule lands it: bring the
         # height profile down so that the sole reaches the floor at the scheduled touchdown.
-        above = kin.foot_pos[td_k, s, 2] - kin.floor[td_k] - self._flat_height[s]
-        p_des[2] -= wbc_footsteps.smoothstep(progress) * max(above, 0.0)
+        if cfg.swing_land < 1.0:
+            # Own height profile: on the floor at swing_land of the swing, then below it.
+            lo, hi = rob.lift_frame[s], min(td, n - 1)
+            peak = float(np.clip(np.max(kin.sole_min[lo:hi + 1, s] - kin.floor[lo:hi + 1]),
+                                 cfg.swing_height_min, cfg.swing_height_max))
+            z, vz = wbc_footsteps.swing_height(progress, span / rob.ref.fps, peak, cfg.swing_land,
+                                               cfg.landing_depth)
+            p_des[2] = kin.floor[k] + self._flat_height[s] + z
+            v_des[2] = vz
+        else:
+            above = kin.foot_pos[td_k, s, 2] - kin.floor[td_k] - self._flat_height[s]
+            p_des[2] -= wbc_footsteps.smoothstep(progress) * max(above, 0.0)
         p_des[:2] = wbc_footsteps.keep_clear(p_des[:2], d.xpos[g1.foot_ids[o], :2], lat, side,
                                              cfg.min_step_width, cfg.max_reach)
         return p_des

@@ -9,7 +9,10 @@ scaled by gain - (gain - 1) exp(omega T)). The reference's timing is kept: the r
 the reference steps, never waits.
 
 The swing path runs horizontally from where the foot actually lifted off straight to the planned
-foothold (arriving a little before the scheduled touchdown), at the reference's swing height.
+foothold (arriving at the scheduled touchdown), and vertically either at the reference's swing
+height or along a bump of that height which is back on the floor before the scheduled touchdown
+and then reaches below it (``swing_height``), so that a foot that tracks with a lag still lands
+on time.
 """
 
 from __future__ import annotations
@@ -39,6 +42,23 @@ def swing_path(lift: np.ndarray, foothold: np.ndarray, progress: float, duration
     s = u * u * (3.0 - 2.0 * u)
     rate = 6.0 * u * (1.0 - u) / max(arrive * duration, 1e-6)
     return lift + s * (foothold - lift), rate * (foothold - lift)
+
+
+def swing_height(progress: float, duration: float, peak: float, land: float,
+                 depth: float) -> tuple[float, float]:
+    """Swing-sole height (m above the floor) and its rate (m/s) at swing ``progress`` (0 at
+    lift-off, 1 at the scheduled touchdown; the swing lasts ``duration`` s): a bump of height
+    ``peak`` m with zero slope at both ends that is back on the floor at the fraction ``land`` of
+    the swing, then ``depth`` m below it by the scheduled touchdown, so that the lagging foot
+    still touches down on time."""
+    u = progress / max(land, 1e-6)
+    if u < 1.0:
+        u = max(u, 0.0)
+        z = 16.0 * peak * u * u * (1.0 - u) ** 2
+        rate = 32.0 * peak * u * (1.0 - u) * (1.0 - 2.0 * u) / max(land * duration, 1e-6)
+        return z, rate
+    w = min((progress - land) / max(1.0 - land, 1e-6), 1.0)
+    return -depth * smoothstep(w), -6.0 * depth * w * (1.0 - w) / max((1.0 - land) * duration, 1e-6)
 
 
 def keep_clear(target: np.ndarray, stance: np.ndarray, lateral: np.ndarray, side: float,
