@@ -148,12 +148,12 @@ def _capture(g1, clip):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "known limit (issue 13): 07_01 (1 m/s): touchdowns 3, 7, 10 frames late, the forward DCM "
-    "error at touchdown -0.24, -0.39, -0.91 m while the footholds land only -0.18, -0.24, "
-    "-0.43 m behind the reference's, so the lag doubles each step until a stance starts with "
-    "the DCM outside the sole (falls at 5.2 s of the timeline); 16_27: in the turn the second "
-    "right touchdown is 13 frames late, the DCM runs 0.31 m ahead and the next left foothold "
-    "would have to cross (falls at 4.6 s)"))
+    "known limit (issue 13): 07_01 (1 m/s): the reference's pelvis goes from rest to 1.2 m/s "
+    "at the clip's first frame (standing blend-in); the robot is 0.20 m behind at its first "
+    "touchdown (DCM 0.29 m behind), touchdowns are 0-4 frames late, the lag grows to 0.57 m "
+    "and it falls backwards at 6.0 s of the timeline; 16_27: in the turn the schedule has no "
+    "double support and the right foot is still 8 cm up at its scheduled touchdown (6 frames "
+    "late twice), the DCM error reaches 0.5 m in the next single support (falls at 5.1 s)"))
 @pytest.mark.parametrize("clip", ["07_01", "16_27"])
 def test_real_capture_walks_upright_near_the_reference(g1, clip):
     res = rollout_batch(g1, WBCPolicy(g1), [_capture(g1, clip)])[0]
