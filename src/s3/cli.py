@@ -18,8 +18,8 @@ from s3.bootstrap import COMMANDS, usage
 from s3.errors import S3Error
 
 NOT_YET = (
-    ("the real 1 m/s walks, runs and jumps of ../shared/data/cmu under the whole-body "
-     "controller (it falls; ./s3 bench verdict)", "issue 13"),
+    ("real captures of 1 m/s walking, runs and jumps under the whole-body controller (it "
+     "falls; ./s3 bench verdict)", "issue 13"),
     ("the operator console's 3D view of a candidate (the console serves the rest)", "issue 14"),
 )
 
