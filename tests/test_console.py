@@ -239,3 +239,17 @@ def test_commands_over_the_websocket(served):
     assert reply["type"] == "error" and "unknown command" in reply["message"]
     status, body = _get(f"http://127.0.0.1:{port}/log")
     assert status == 200 and json.loads(body.splitlines()[0])["text"] == "a person waves"
+
+
+def test_view_command_checks_its_arguments(served):
+    backend, _, port = served("127.0.0.1")
+    shown = []
+    backend.show = lambda rid, cand, ret: shown.append((rid, cand, ret)) or "showing"
+    url = f"ws://127.0.0.1:{port}/ws"
+    reply, _ = asyncio.run(_command(url, {"op": "view", "request_id": "r", "key": [1, "pos"]}))
+    assert reply == {"type": "ok", "op": "view", "message": "showing"} and shown == [("r", 1, "pos")]
+    for bad in ({"op": "view"}, {"op": "view", "request_id": "r", "key": ["1", "pos"]},
+                {"op": "view", "request_id": 3, "key": [1, "pos"]}):
+        reply, _ = asyncio.run(_command(url, bad))
+        assert reply["type"] == "error" and "view needs" in reply["message"]
+    assert len(shown) == 1

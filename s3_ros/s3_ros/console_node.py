@@ -4,10 +4,15 @@ public interfaces only, and the web page (``s3.console_server``) that shows it.
     python -m s3_ros.console_node [--host 127.0.0.1] [--port 8080] [--token T]
 
 Interfaces used: the ``/s3/execute`` action (goals, feedback, results), ``/s3/bridge/state``,
-the services ``/s3/bridge/arm`` and ``/s3/bridge/estop``, and the parameter services of the
-recorder and the selector (the MCAP folder and the session folder). So it works against a
-graph on another host of the same ROS domain. Bound to an address other than loopback it asks
-for a token on every request (``s3.console_access``); it prints the page's address.
+the services ``/s3/bridge/arm`` and ``/s3/bridge/estop``, ``/s3/references`` and
+``/s3/outcomes`` (for the 3D view), and the parameter services of the recorder and the selector
+(the MCAP folder and the session folder) and of the dispatcher (``publish_trajectory`` is set,
+so outcomes carry the simulated trajectory the 3D view plays). So it works against a graph on
+another host of the same ROS domain. Bound to an address other than loopback it asks for a
+token on every request (``s3.console_access``); it prints the page's address.
+
+The 3D view (``s3.console_view``, a viser server on ``--view-port``) runs only when the console
+is bound to loopback: viser's server has no token check.
 """
 
 from __future__ import annotations
@@ -16,35 +21,49 @@ import argparse
 import asyncio
 import sys
 import threading
+from collections import OrderedDict
 
 import rclpy
-from rcl_interfaces.srv import GetParameters
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.action import ActionClient
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from s3_msgs.action import ExecutePrompt
-from s3_msgs.msg import BridgeState, Option, PromptRequest
+from s3_msgs.msg import BridgeState, Option, PromptRequest, RobotReference, RolloutOutcome
 from s3_msgs.srv import SetArmed
 from std_srvs.srv import Trigger
 
 from s3.console_access import Access
-from s3.console_queue import BRIDGE_STATES, ConsoleQueue, RequestView
+from s3.console_queue import BRIDGE_STATES, ConsoleInputError, ConsoleQueue, RequestView
 from s3.console_server import page_url, run_server
 from s3.launcher import READY_MARKER
 
-from s3_ros.convert import outcome_from_message
-from s3_ros.node_runner import LATCHED
+from s3_ros.convert import outcome_from_message, reference_from_message
+from s3_ros.node_runner import LATCHED, RELIABLE
 
 SERVICE_WAIT_S = 2.0
 """How long an operator command waits for its service to appear before it is reported absent."""
 PARAMETER_SOURCES = {"mcap": ("recorder", "output"), "session_dir": ("selector", "session_dir")}
 """What the page shows of the session, read from these nodes' parameters."""
+KEPT_REQUESTS = 20
+"""Requests whose references and rollouts the 3D view keeps (older ones are dropped)."""
 
 
 class ConsoleNode(Node):
-    def __init__(self, queue: ConsoleQueue) -> None:
+    def __init__(self, queue: ConsoleQueue, view=None) -> None:
         super().__init__("console")
         self.queue = queue
+        self.view = view
+        # request id -> {(candidate, retargeter): Trajectory}, for the 3D view
+        self.references: OrderedDict[str, dict] = OrderedDict()
+        self.rollouts: OrderedDict[str, dict] = OrderedDict()
+        self.trajectories_asked = False
+        self.dispatcher_params = self.create_client(SetParameters, "/dispatcher/set_parameters")
+        if view is not None:
+            self.create_subscription(RobotReference, "/s3/references", self.on_reference,
+                                     RELIABLE)
+            self.create_subscription(RolloutOutcome, "/s3/outcomes", self.on_outcome, RELIABLE)
         self.action = ActionClient(self, ExecutePrompt, "/s3/execute")
         self.arm_client = self.create_client(SetArmed, "/s3/bridge/arm")
         self.estop_client = self.create_client(Trigger, "/s3/bridge/estop")
@@ -64,7 +83,50 @@ class ConsoleNode(Node):
                              commands_sent=int(msg.commands_sent),
                              clips_refused=int(msg.clips_refused))
 
+    def on_reference(self, msg: RobotReference) -> None:
+        from s3.console_view import reference_trajectory
+        self._keep(self.references, msg.request_id, (int(msg.candidate_index), msg.retargeter),
+                   reference_trajectory(reference_from_message(msg)))
+
+    def on_outcome(self, msg: RolloutOutcome) -> None:
+        from s3.console_view import Trajectory
+        o = outcome_from_message(msg)
+        if o.achieved_q is not None:
+            self._keep(self.rollouts, o.request_id, o.key,
+                       Trajectory(o.achieved_q, o.achieved_base_pos, o.achieved_base_quat, o.fps))
+
+    @staticmethod
+    def _keep(store: OrderedDict, request_id: str, key: tuple[int, str], traj) -> None:
+        store.setdefault(request_id, {})[key] = traj
+        store.move_to_end(request_id)
+        while len(store) > KEPT_REQUESTS:
+            store.popitem(last=False)
+
+    def show(self, request_id: str, candidate: int, retargeter: str) -> str:
+        """Put one candidate in the 3D view; ConsoleInputError when it cannot be shown."""
+        if self.view is None:
+            raise ConsoleInputError("the 3D view runs only when the console is bound to loopback")
+        key = (candidate, retargeter)
+        ref = self.references.get(request_id, {}).get(key)
+        if ref is None:
+            raise ConsoleInputError(f"no reference of candidate {candidate} / {retargeter} of "
+                                    f"request {request_id[:40]} was received")
+        sim = self.rollouts.get(request_id, {}).get(key)
+        self.view.show(f"{request_id} candidate {candidate} / {retargeter}", ref, sim)
+        return (f"showing candidate {candidate} / {retargeter}"
+                + ("" if sim is not None else " (no simulated trajectory was carried)"))
+
+    def ask_trajectories(self) -> None:
+        """Ask the dispatcher to have outcomes carry the simulated trajectory (once)."""
+        if self.trajectories_asked or self.view is None or not self.dispatcher_params.service_is_ready():
+            return
+        self.trajectories_asked = True
+        value = ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=True)
+        self.dispatcher_params.call_async(SetParameters.Request(
+            parameters=[Parameter(name="publish_trajectory", value=value)]))
+
     def ask_session_info(self) -> None:
+        self.ask_trajectories()
         for key, client in self.param_clients.items():
             if key in self.info or not client.service_is_ready():
                 continue
@@ -79,7 +141,10 @@ class ConsoleNode(Node):
             self.queue.touch()
 
     def session_info(self) -> dict:
-        return dict(self.info)
+        info = dict(self.info)
+        if self.view is not None:
+            info["view_port"] = self.view.port
+        return info
 
     # --- what the operator asks ------------------------------------------------------------
 
@@ -134,6 +199,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; "
                    "any other asks for a token)")
     p.add_argument("--port", type=int, default=8080)
+    p.add_argument("--view-port", type=int, default=8081, help="the 3D view's port (viser)")
     p.add_argument("--token", default=None, help="the token to ask for (default: a random one "
                    "when bound to another address than loopback)")
     return p.parse_args(argv)
@@ -146,7 +212,12 @@ def main(argv: list[str] | None = None) -> int:
     access = Access(args.host, args.token)
     rclpy.init(args=["console", *args_all])
     queue = ConsoleQueue()
-    node = ConsoleNode(queue)
+    view = None
+    if not access.needs_token:
+        from s3.console_view import CandidateView
+        from s3.g1_model import load_g1
+        view = CandidateView(load_g1(), host=args.host, port=args.view_port)
+    node = ConsoleNode(queue, view)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     spinner = threading.Thread(target=executor.spin, daemon=True)
@@ -158,6 +229,8 @@ def main(argv: list[str] | None = None) -> int:
         pass
     finally:
         executor.shutdown()
+        if view is not None:
+            view.stop()
         node.destroy_node()
         rclpy.try_shutdown()
     return 0

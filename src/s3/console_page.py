@@ -59,7 +59,10 @@ tr.chosen td{background:#dfd;font-weight:bold}
   <div id="notices"></div>
  </section>
 </div>
-<div><section><h2>Requests</h2><div id="requests">none yet</div></section></div>
+<div><section><h2>3D view <span id="view-note"></span></h2>
+ <iframe id="view" title="3D view" style="width:100%;height:520px;border:0;display:none"></iframe>
+ </section>
+ <section><h2>Requests</h2><div id="requests">none yet</div></section></div>
 </main>
 <script>
 const token = new URLSearchParams(location.search).get("token");
@@ -93,6 +96,10 @@ $("confirm").onclick=()=>{send({op:pendingConfirm}); $("confirm-box").style.disp
 $("cancel-confirm").onclick=()=>{pendingConfirm=null; $("confirm-box").style.display="none"};
 $("submit").onclick=()=>send({op:"submit",text:$("text").value,n:$("n").value,
   seed:$("seed").value,options:$("options").value,execute:$("execute-now").checked});
+function openView(){  // loaded on first use: a WebGL scene costs the browser while shown
+  const vp=state.session.view_port, frame=$("view");
+  if(vp&&frame.style.display==="none"){
+    frame.src=location.protocol+"//"+location.hostname+":"+vp+"/"; frame.style.display="block"}}
 function cellValue(c){const x=parseFloat(c); return isNaN(x)?c:x}
 function table(r){
   if(!r.rows.length) return "";
@@ -103,7 +110,9 @@ function table(r){
   let h="<table class='candidates' data-request='"+r.request_id+"'><tr><th></th>";
   state.columns.forEach((c,i)=>{h+="<th data-col='"+i+"'>"+esc(c)+(col===i?(dir>0?" ▲":" ▼"):"")+"</th>"});
   h+="</tr>";
-  rows.forEach(row=>{h+="<tr class='"+(row.chosen?"chosen":"")+"'><td>"+(row.chosen?"▶":"")+"</td>";
+  rows.forEach(row=>{h+="<tr class='"+(row.chosen?"chosen":"")+"'><td>"+(row.chosen?"▶":"")+
+    " <button class='view' data-request='"+esc(r.request_id)+"' data-cand='"+row.key[0]+
+    "' data-ret='"+esc(row.key[1])+"'>view</button></td>";
     row.cells.forEach(c=>{h+="<td>"+esc(c)+"</td>"}); h+="</tr>"});
   return h+"</table>";
 }
@@ -116,6 +125,8 @@ function draw(){
     (b.bridge_message_age>=0?" (reported "+b.bridge_message_age.toFixed(1)+" s ago)":"");
   $("mcap").textContent=state.session.mcap||"-";
   $("session-dir").textContent=state.session.session_dir||"-";
+  $("view-note").textContent=state.session.view_port?"(left: reference, right: simulated rollout; "+
+    "'view' on a row below)":"(only when the console is bound to loopback)";
   $("notices").innerHTML=state.notices.map(n=>"<div>"+esc(n)+"</div>").join("");
   if(!state.requests.length){$("requests").textContent="none yet"; return}
   $("requests").innerHTML=state.requests.map(r=>
@@ -130,6 +141,8 @@ function draw(){
 $("requests").addEventListener("click",(ev)=>{
   const t=ev.target;
   if(t.classList.contains("execute")) send({op:"execute",request_id:t.dataset.request});
+  if(t.classList.contains("view")){openView(); send({op:"view",request_id:t.dataset.request,
+    key:[+t.dataset.cand,t.dataset.ret]})}
   if(t.tagName==="TH"&&t.dataset.col!==undefined){
     const id=t.closest("table").dataset.request, c=+t.dataset.col;
     const [col,dir]=sortBy[id]||[-1,1]; sortBy[id]=[c,col===c?-dir:1]; draw()}});

@@ -7,7 +7,8 @@ Every HTTP request and websocket handshake passes :class:`~s3.console_access.Acc
 
 Websocket protocol (JSON text frames). The page sends ``{"op": "submit", "text", "n", "seed",
 "options", "execute"}``, ``{"op": "execute", "request_id"}``, ``{"op": "arm"}``,
-``{"op": "disarm"}`` or ``{"op": "estop"}``; the server answers each with ``{"type": "ok",
+``{"op": "disarm"}``, ``{"op": "estop"}`` or ``{"op": "view", "request_id", "key":
+[candidate, retargeter]}``; the server answers each with ``{"type": "ok",
 "op", "message"}`` or ``{"type": "error", "op", "message"}`` and pushes ``{"type": "state",
 ...}`` (:meth:`ConsoleQueue.snapshot`) whenever the state changed.
 """
@@ -48,7 +49,10 @@ class Backend(Protocol):
         """Ask the bridge to latch damping at once."""
 
     def session_info(self) -> dict:
-        """What the page shows beside the queue: ``mcap`` path, ``replay`` report, etc."""
+        """What the page shows beside the queue: ``mcap`` path, ``view_port`` etc."""
+
+    def show(self, request_id: str, candidate: int, retargeter: str) -> str:
+        """Put a candidate in the 3D view; raises ConsoleInputError when it cannot."""
 
 
 def _response(status: HTTPStatus, body: bytes, content_type: str,
@@ -96,6 +100,12 @@ class ConsoleServer:
         if op in ("arm", "disarm"):
             self.backend.set_armed(op == "arm")
             return f"{op} asked"
+        if op == "view":
+            rid, key = msg.get("request_id"), msg.get("key")
+            if (not isinstance(rid, str) or not isinstance(key, list) or len(key) != 2
+                    or not isinstance(key[0], int) or not isinstance(key[1], str)):
+                raise ConsoleInputError("view needs a request id and a [candidate, retargeter]")
+            return self.backend.show(rid, key[0], key[1])
         if op == "estop":
             self.backend.estop()
             return "e-stop sent"
