@@ -151,9 +151,13 @@ def _capture(g1, clip):
     "known limit (issue 13): 07_01 (1 m/s): the reference's pelvis goes from rest to 1.2 m/s "
     "at the clip's first frame (standing blend-in); the robot is 0.20 m behind at its first "
     "touchdown (DCM 0.29 m behind), touchdowns are 0-4 frames late, the lag grows to 0.57 m "
-    "and it falls backwards at 6.0 s of the timeline; 16_27: in the turn the schedule has no "
-    "double support and the right foot is still 8 cm up at its scheduled touchdown (6 frames "
-    "late twice), the DCM error reaches 0.5 m in the next single support (falls at 5.1 s)"))
+    "and it falls backwards at 6.0 s of the timeline (its last steps land up to 0.12 m ahead of "
+    "the predicted DCM where the 0.25 m footstep correction saturates, and the lateral DCM "
+    "error grows to 0.33 m); 16_27: in the turn's single supports the CoP is saturated, the "
+    "QP gets ~2 of the 3-5 m/s^2 forward CoM acceleration asked, tilts the pelvis 0.15 rad and "
+    "lets the CoM sink 13 cm; the next swing's foot rises to 11 cm with the body as the CoM "
+    "height task lifts it back, so it is 8 cm up at its scheduled touchdown (6 frames late "
+    "twice), the DCM error reaches 0.5 m in the next single support (falls at 5.1 s)"))
 @pytest.mark.parametrize("clip", ["07_01", "16_27"])
 def test_real_capture_walks_upright_near_the_reference(g1, clip):
     res = rollout_batch(g1, WBCPolicy(g1), [_capture(g1, clip)])[0]
