@@ -82,7 +82,8 @@ def console(tmp_path_factory):
     port = _free_port()
     specs = node_specs(load_config(params), ROOT)
     specs.append(NodeSpec(name="console", command=[sys.executable, "-m", "s3_ros.console_node",
-                                                   "--port", str(port)]))
+                                                   "--port", str(port),
+                                                   "--view-port", str(_free_port())]))
     out = io.StringIO()
     launcher = Launcher(specs, out=out)
     assert launcher.start() is None, out.getvalue()[-4000:]
@@ -98,7 +99,9 @@ def console(tmp_path_factory):
 def page(console):
     SHOTS.mkdir(parents=True, exist_ok=True)
     with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True)
+        # WebGL for the 3D view on a machine without a GPU: Chromium's software renderer.
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True,
+                                    args=["--use-gl=swiftshader", "--enable-unsafe-swiftshader"])
         page = browser.new_page(viewport={"width": 1500, "height": 950})
         page.goto(console[0])
         sync_api.expect(page.locator("#link-state")).to_have_text("connected", timeout=60_000)
@@ -148,6 +151,20 @@ def test_prompt_table_execute_once_and_estop(console, page):
     page.locator("th", has_text="e [rad]").click()
     expect(page.locator("th", has_text="e [rad]")).to_contain_text("▲")
     page.screenshot(path=str(SHOTS / "table.png"), full_page=True)
+
+    # The 3D view: the chosen candidate's reference beside its rollout; scrub its time slider.
+    page.locator("tr.chosen button.view").first.click()
+    expect(page.locator("#info")).to_contain_text("showing candidate", timeout=30_000)
+    expect(page.locator("#info")).not_to_contain_text("no simulated trajectory")
+    view = page.frame_locator("#view")
+    expect(view.get_by_text("simulated rollout")).to_be_visible(timeout=60_000)
+    expect(view.get_by_text("tracking: base (m) and mean joint (rad) error")).to_be_visible()
+    thumb = view.locator("[role=slider] >> visible=true").first
+    thumb.focus(timeout=60_000)
+    for _ in range(25):
+        thumb.press("ArrowRight")
+    expect(thumb).not_to_have_attribute("aria-valuenow", "0", timeout=10_000)
+    page.screenshot(path=str(SHOTS / "view.png"), full_page=True)
 
     # Arm, through its confirmation; the bridge may refuse a stale LowState on a loaded host.
     state = page.locator("#bridge-state")

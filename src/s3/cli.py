@@ -20,7 +20,8 @@ from s3.errors import S3Error
 NOT_YET = (
     ("real captures of 1 m/s walking, runs and jumps under the whole-body controller (it "
      "falls; ./s3 bench verdict)", "issue 13"),
-    ("the operator console's 3D view of a candidate (the console serves the rest)", "issue 14"),
+    ("the console: executing another candidate than the selector's choice, and the replay "
+     "report on the page", "issue 14"),
 )
 
 

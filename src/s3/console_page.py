@@ -128,15 +128,32 @@ function draw(){
   $("view-note").textContent=state.session.view_port?"(left: reference, right: simulated rollout; "+
     "'view' on a row below)":"(only when the console is bound to loopback)";
   $("notices").innerHTML=state.notices.map(n=>"<div>"+esc(n)+"</div>").join("");
-  if(!state.requests.length){$("requests").textContent="none yet"; return}
-  $("requests").innerHTML=state.requests.map(r=>
-    "<div class='req "+r.state+"' data-request='"+r.request_id+"'><div><b>"+esc(r.request_id)+"</b> "+
+  drawRequests();
+}
+// Each request keeps its element, redrawn only when that request changed: a button that is
+// replaced at every push could lose the operator's click.
+const reqEls={}, reqDrawn={};
+function drawRequests(){
+  const box=$("requests");
+  if(!state.requests.length){box.textContent="none yet"; return}
+  if(!box.querySelector(".req")) box.textContent="";
+  state.requests.forEach((r,i)=>{
+    let el=reqEls[r.request_id];
+    if(!el){el=reqEls[r.request_id]=document.createElement("div"); el.dataset.request=r.request_id}
+    const j=JSON.stringify([r,sortBy[r.request_id]||null]);
+    if(reqDrawn[r.request_id]!==j){reqDrawn[r.request_id]=j; el.className="req "+r.state;
+      el.innerHTML=requestHtml(r)}
+    if(box.children[i]!==el) box.insertBefore(el, box.children[i]||null);
+  });
+}
+function requestHtml(r){
+  return "<div><b>"+esc(r.request_id)+"</b> "+
     esc(r.text.slice(0,80))+" · N "+r.n+" · "+(r.execute?"execute":"dry run")+
     " · <span class='state'>"+esc(r.state)+"</span> "+esc(r.progress)+"</div>"+
     "<div class='message'>"+esc(r.message)+(r.reason&&r.reason!==r.message?" · "+esc(r.reason):"")+
     (r.executed_as?" · executed as "+esc(r.executed_as):"")+"</div>"+
     (r.state==="done"&&!r.execute?"<button class='execute' data-request='"+r.request_id+"'>Execute the choice</button>":"")+
-    table(r)+"</div>").join("");
+    table(r);
 }
 $("requests").addEventListener("click",(ev)=>{
   const t=ev.target;
@@ -145,7 +162,7 @@ $("requests").addEventListener("click",(ev)=>{
     key:[+t.dataset.cand,t.dataset.ret]})}
   if(t.tagName==="TH"&&t.dataset.col!==undefined){
     const id=t.closest("table").dataset.request, c=+t.dataset.col;
-    const [col,dir]=sortBy[id]||[-1,1]; sortBy[id]=[c,col===c?-dir:1]; draw()}});
+    const [col,dir]=sortBy[id]||[-1,1]; sortBy[id]=[c,col===c?-dir:1]; drawRequests()}});
 connect();
 </script></body></html>
 """
