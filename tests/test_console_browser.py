@@ -106,6 +106,8 @@ def page(console):
         page.goto(console[0])
         sync_api.expect(page.locator("#link-state")).to_have_text("connected", timeout=60_000)
         yield page
+        # Leave the page (its WebGL scene renders in software) before closing the browser.
+        page.goto("about:blank", timeout=30_000)
         browser.close()
 
 
