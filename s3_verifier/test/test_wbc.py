@@ -147,22 +147,44 @@ def _capture(g1, clip):
         pytest.skip(f"real captures need ../shared/data/cmu: {e}")
 
 
+_FALLS_16_27 = (
+    "known limit (issue 13): 16_27 (direction matching): the clip starts with the right foot in "
+    "the air, so the schedule swings it for 1.9 s through the blend-in; in the turn's single "
+    "supports the CoP is saturated, the QP gets ~2 of the 3-5 m/s^2 forward CoM acceleration "
+    "asked, tilts the pelvis 0.15 rad and lets the CoM sink 13 cm; the next swing's foot rises "
+    "with the body as the CoM height task lifts it back, lands late and the robot falls at 5.1 s")
+
+
+@pytest.mark.parametrize("clip", ["07_01", pytest.param(
+    "16_27", marks=pytest.mark.xfail(strict=True, reason=_FALLS_16_27))])
+def test_real_capture_walks_on_upright(g1, clip):
+    # 07_01 starts at 1.2 m/s right after the standing blend-in: the robot lags (up to ~1.1 m)
+    # but walks on and stays upright (footholds kept capturable where the correction saturates).
+    res = rollout_batch(g1, WBCPolicy(g1), [_capture(g1, clip)])[0]
+    assert res.verdict.upright
+
+
 @pytest.mark.xfail(strict=True, reason=(
     "known limit (issue 13): 07_01 (1 m/s): the reference's pelvis goes from rest to 1.2 m/s "
     "at the clip's first frame (standing blend-in); the robot is 0.20 m behind at its first "
-    "touchdown (DCM 0.29 m behind), touchdowns are 0-4 frames late, the lag grows to 0.57 m "
-    "and it falls backwards at 6.0 s of the timeline (its last steps land up to 0.12 m ahead of "
-    "the predicted DCM where the 0.25 m footstep correction saturates, and the lateral DCM "
-    "error grows to 0.33 m); 16_27: in the turn's single supports the CoP is saturated, the "
-    "QP gets ~2 of the 3-5 m/s^2 forward CoM acceleration asked, tilts the pelvis 0.15 rad and "
-    "lets the CoM sink 13 cm; the next swing's foot rises to 11 cm with the body as the CoM "
-    "height task lifts it back, so it is 8 cm up at its scheduled touchdown (6 frames late "
-    "twice), the DCM error reaches 0.5 m in the next single support (falls at 5.1 s)"))
+    "touchdown and its steps land short of the reference's, the base error reaches 1.09 m "
+    "(it stays upright); " + _FALLS_16_27))
 @pytest.mark.parametrize("clip", ["07_01", "16_27"])
-def test_real_capture_walks_upright_near_the_reference(g1, clip):
+def test_real_capture_walks_near_the_reference(g1, clip):
     res = rollout_batch(g1, WBCPolicy(g1), [_capture(g1, clip)])[0]
     assert res.verdict.upright
     assert res.verdict.base_error_max <= 0.3
+
+
+def test_capturable_foothold_keeps_the_dcm_ahead_and_inside():
+    fwd, lat = np.array([1.0, 0.0]), np.array([0.0, 1.0])
+    xi = np.array([0.3, 0.0])
+    # Left foot planned ahead of the DCM and to its right: moved back and out to the left.
+    out = wbc_footsteps.capturable(np.array([0.4, -0.02]), xi, fwd, lat, 1.0, 0.03, 0.05)
+    np.testing.assert_allclose(out, [0.27, 0.05])
+    # Already capturable: unchanged.
+    ok = np.array([0.2, 0.1])
+    np.testing.assert_allclose(wbc_footsteps.capturable(ok, xi, fwd, lat, 1.0, 0.03, 0.05), ok)
 
 
 def test_cop_projection_onto_sole_polygon():

@@ -52,7 +52,9 @@ support (``dcm_lead_double``). The CoP that tracks it, p_plan + (1 + dcm_gain)(x
 clamped into the support. A swing foot lands, at the reference's touchdown time, on the reference's
 foothold moved by the stance foot's offset and by the DCM error predicted at touchdown
 (``wbc_footsteps``, LIPM about the stance sole; the error is taken against the plan with that
-foot on its uncorrected foothold, ``step_from_nominal``, so the step absorbs all of it), along a
+foot on its uncorrected foothold, ``step_from_nominal``, so the step absorbs all of it; where
+that correction saturates, the foothold is still kept behind and outside the predicted DCM,
+``capture_lead``), along a
 straight path from where it lifted off that arrives at the touchdown, under a height bump of
 the reference's swing height that is back on the floor at ``swing_land`` of the swing and
 below it by the touchdown (the foot lands on time). In the simulation
@@ -212,6 +214,12 @@ class WBCConfig:
             the swing, then landing_depth m below it by the scheduled touchdown (touchdowns on
             time: 0-2 frames late instead of 2-7 on the 0.5 m/s walk). 1: the reference's height
             brought down onto the floor at the touchdown.
+        capture_lead, capture_lead_lateral: m; where the footstep correction saturates
+            (``max_step_correction``), the foothold still keeps the DCM predicted at touchdown at
+            least capture_lead ahead of it (along the pelvis heading) and capture_lead_lateral
+            inside it (towards the other foot): a lagging walk (CMU 07_01) otherwise planted a
+            foot ahead of its DCM and fell backwards over it. Where the correction is within its
+            bound (the suite's walks) nothing changes.
         dcm_lead_double: m, in double support the DCM target stays within this of the support
             box: a reference whose feet slide into a stride during the blend-in (the robot's
             stay put) does not lean the robot past what its first step can catch.
@@ -281,6 +289,8 @@ class WBCConfig:
     swing_land: float = 0.85
     swing_height_min: float = 0.04
     swing_height_max: float = 0.12
+    capture_lead: float = 0.03
+    capture_lead_lateral: float = 0.05
 
 
 @dataclass
@@ -913,6 +923,11 @@ class WBCPolicy(Policy):
         foothold = (kin.footholds[s][j] + (1.0 - cfg.offset_decay) * rob.offset[o]
                     + wbc_footsteps.step_correction(xi_td, xi_plan, cfg.step_gain_dcm,
                                                     cfg.max_step_correction))
+        if np.any(np.abs(cfg.step_gain_dcm * (xi_td - xi_plan)) > cfg.max_step_correction):
+            # The correction saturated: the foot still lands where the DCM can go on over it.
+            fwd = rot_pelvis[:2, 0] / max(np.linalg.norm(rot_pelvis[:2, 0]), 1e-6)
+            foothold = wbc_footsteps.capturable(foothold, xi_td, fwd, lat, side,
+                                                cfg.capture_lead, cfg.capture_lead_lateral)
         foothold = wbc_footsteps.keep_clear(foothold, pivot, lat, side, cfg.min_step_width,
                                             cfg.max_reach)
         rob.offset[s] = foothold - kin.footholds[s][j]

@@ -6,7 +6,9 @@ xi_td = p + (xi - p) exp(omega T); the foot goes to ref_foothold + gain (xi_td -
 A gain of 1 keeps the DCM where the reference has it relative to the new foot; a little above 1
 also removes the error over the next step (in the LIPM the error after a step of duration T is
 scaled by gain - (gain - 1) exp(omega T)). The reference's timing is kept: the robot steps when
-the reference steps, never waits.
+the reference steps, never waits. Where the correction saturates (a walk that lags far behind
+its reference) the foothold is still moved behind and outside the predicted DCM
+(``capturable``): a foot planted ahead of the DCM turns it back and the robot falls over it.
 
 The swing path runs horizontally from where the foot actually lifted off straight to the planned
 foothold (arriving at the scheduled touchdown), and vertically either at the reference's swing
@@ -59,6 +61,21 @@ def swing_height(progress: float, duration: float, peak: float, land: float,
         return z, rate
     w = min((progress - land) / max(1.0 - land, 1e-6), 1.0)
     return -depth * smoothstep(w), -6.0 * depth * w * (1.0 - w) / max((1.0 - land) * duration, 1e-6)
+
+
+def capturable(foothold: np.ndarray, xi_td: np.ndarray, forward: np.ndarray, lateral: np.ndarray,
+               side: float, lead: float, lead_lateral: float) -> np.ndarray:
+    """(2,) m, ``foothold`` moved back along ``forward`` and outwards along ``lateral`` (unit xy;
+    ``lateral`` towards the left, ``side`` +1 for the left foot, -1 for the right) where needed,
+    so that the DCM predicted at touchdown ``xi_td`` (2,) m is at least ``lead`` m ahead of it and
+    at least ``lead_lateral`` m inside it: a foot planted ahead of the DCM (or inside it) turns the
+    DCM back (or outwards) and the robot falls over that foot."""
+    out = foothold.copy()
+    ahead = float((out - xi_td) @ forward) + lead
+    out -= max(ahead, 0.0) * forward
+    outside = float((xi_td - out) @ lateral) * side + lead_lateral
+    out += max(outside, 0.0) * side * lateral
+    return out
 
 
 def keep_clear(target: np.ndarray, stance: np.ndarray, lateral: np.ndarray, side: float,
