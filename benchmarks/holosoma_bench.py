@@ -21,7 +21,7 @@ import numpy as np
 
 from s3 import criteria
 from s3.g1_model import load_g1
-from s3.render import render_pose_rows
+from s3.render import render_pose_rows, render_travel
 
 from s3.policies.holosoma_loco import HolosomaLocoPolicy, velocity_reference
 from s3.policies.holosoma_wbt import HolosomaTrackerPolicy
@@ -96,53 +96,12 @@ def walk(g1, pictures: Path | None) -> None:
                   f"{turned / seconds:6.2f} {res.cpu_seconds:5.1f}", flush=True)
             if pictures and variant == "fastsac" and command[0] > 0:
                 k = np.array([i0, (i0 + i1) // 2, i1])
-                path = _travel_picture(g1, res.achieved_q[k], p[k], res.achieved_base_quat[k],
+                path = render_travel(g1, res.achieved_q[k], p[k], res.achieved_base_quat[k],
                                        f"{variant}, 0.5 m/s asked: t = 0, 5, 10 s; "
                                        f"{along:.2f} m in 10 s", pictures / "walk.png")
                 print(f"picture: {path}")
     print("dist: m along the starting heading over the 10 s clip; dy: m sideways; drift: deg "
           "heading change while walking; yaw: rad turned over the clip")
-
-
-def _travel_picture(g1, q: np.ndarray, pos: np.ndarray, quat: np.ndarray, label: str,
-                    path: Path, size: tuple[int, int] = (640, 300)) -> Path:
-    """Poses (F, 29) rad / (F, 3) m / (F, 4) wxyz drawn together from one fixed side camera,
-    with a 1 m ruler on the floor, so the distance between them shows."""
-    import mujoco
-    from PIL import Image, ImageDraw
-
-    from s3.render import save_png
-    width, height = size
-    renderer = mujoco.Renderer(g1.model, height=height, width=width)
-    camera = mujoco.MjvCamera()
-    camera.type = mujoco.mjtCamera.mjCAMERA_FREE
-    camera.lookat[:] = (pos[0, 0] + pos[-1, 0]) / 2.0, (pos[0, 1] + pos[-1, 1]) / 2.0, 0.6
-    camera.distance, camera.azimuth, camera.elevation = 5.5, 90.0, -12.0
-    data = mujoco.MjData(g1.model)
-
-    def render(p, o, joints):
-        data.qpos[0:3], data.qpos[3:7], data.qpos[g1.qpos_adr] = p, o, joints
-        mujoco.mj_forward(g1.model, data)
-        renderer.update_scene(data, camera=camera)
-        for x in np.arange(np.floor(pos[0, 0]), np.ceil(pos[-1, 0]) + 1.0):  # 1 m ticks
-            if renderer.scene.ngeom < renderer.scene.maxgeom:
-                mujoco.mjv_initGeom(renderer.scene.geoms[renderer.scene.ngeom],
-                                    mujoco.mjtGeom.mjGEOM_BOX, np.array([0.02, 0.4, 0.002]),
-                                    np.array([x, pos[0, 1], 0.002]), np.eye(3).ravel(),
-                                    np.array([1.0, 0.8, 0.1, 1.0], dtype=np.float32))
-                renderer.scene.ngeom += 1
-        return renderer.render().astype(int)
-
-    background = render(np.array([0.0, 0.0, -20.0]), quat[0], joints=q[0])
-    image = background.copy()
-    for p, o, joints in zip(pos, quat, q):
-        frame = render(p, o, joints)
-        robot = np.abs(frame - background).sum(axis=2) > 30
-        image[robot] = frame[robot]
-    renderer.close()
-    picture = Image.fromarray(image.astype(np.uint8))
-    ImageDraw.Draw(picture).text((8, 8), label + "; yellow ticks every 1 m", fill=(255, 255, 255))
-    return save_png(np.asarray(picture), path)
 
 
 def main() -> None:

@@ -1,6 +1,6 @@
 """Benchmark of the verifier's verdicts (issue 13): the wbc suite and the real CMU captures.
 
-Run: ./s3 bench verdict [NAME-FILTER ...]
+Run: ./s3 bench verdict [--pictures DIR] [NAME-FILTER ...]
 For every reference (the controller suite of tests/helpers/reference_suite.py and, beside
 ../shared, the six CMU captures retargeted by both retargeters) and every policy that applies
 (``wbc``, ``pd``, and the trained ``holosoma_loco`` when its weights are in the cache), one
@@ -10,7 +10,10 @@ only motion it was trained for). Printed per row: upright, tracked by
 the paper's criterion and by the strict one, the paper's gate, e (rad), the horizontal base
 error mean/max (m), travel achieved / asked, the policy's reference-clock lag at the end (s),
 the start deviation (rad) and CPU seconds per rollout. Then a summary per policy.
-Deterministic: the same figures on every run (CPU times aside).
+Deterministic: the same figures on every run (CPU times aside). ``--pictures DIR``: for every
+rollout whose reference travels at least 0.5 m, the reference and the robot at five instants of
+the clip from one fixed side camera over a 1 m ruler (DIR/<policy>_<reference>.png), so the
+distance walked shows.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import numpy as np
 from s3.g1_model import G1Model, load_g1
 from s3.policies.base import Policy, PolicyError
 from s3.policies.registry import make_policy
+from s3.render import render_travel
 from s3.robot_reference import RobotReference
 from s3_generator.backends import make_backend
 from s3_retarget.registry import make_retargeter
@@ -85,9 +89,43 @@ def row(name: str, res: RolloutResult) -> str:
             + (f"  fell in {v.failed_part} at {v.time_of_fall:.1f} s" if not v.upright else ""))
 
 
+def travel_picture(g1: G1Model, name: str, res: RolloutResult, folder: Path) -> Path | None:
+    """Reference above robot at five clip instants, fixed camera (None: it asks no travel or
+    did not reach the clip)."""
+    v, clip = res.verdict, np.flatnonzero(res.timeline.phase == 1)
+    ran = clip[clip < res.achieved_q.shape[0]]
+    if not (v.travel_asked >= 0.5) or ran.size < 2:
+        return None
+    from PIL import Image
+    k = np.linspace(ran[0], ran[-1], 5).astype(int)
+    ref = res.timeline.reference
+    stem = f"{res.policy}_{name.replace(' ', '_').replace('/', '_')}"
+    framing = np.concatenate([ref.base_pos[k], res.achieved_base_pos[k]])
+    top = render_travel(g1, ref.joint_pos[k], ref.base_pos[k], ref.base_quat[k],
+                        f"reference {name}", folder / f"{stem}_ref.png", framing=framing)
+    low = render_travel(g1, res.achieved_q[k], res.achieved_base_pos[k],
+                        res.achieved_base_quat[k],
+                        f"{res.policy}: travel {v.travel_achieved:.2f} of {v.travel_asked:.2f} m, "
+                        f"base error max {v.base_error_max:.2f} m", folder / f"{stem}_robot.png",
+                        framing=framing)
+    out = folder / f"{stem}.png"
+    Image.fromarray(np.concatenate([np.asarray(Image.open(top)), np.asarray(Image.open(low))])
+                    ).save(out)
+    top.unlink()
+    low.unlink()
+    return out
+
+
 def main() -> None:
     g1 = load_g1()
-    only = sys.argv[1:]
+    args = sys.argv[1:]
+    pictures = None
+    if "--pictures" in args:
+        i = args.index("--pictures")
+        pictures = Path(args[i + 1])
+        pictures.mkdir(parents=True, exist_ok=True)
+        del args[i:i + 2]
+    only = args
     pols = policies(g1)
     tracker = next((p for p in pols if p.name == "holosoma_wbt"), None)
     refs = [(n, r) for n, r in list(suite(g1)) + cmu_references(g1) + dance_reference(tracker)
@@ -101,6 +139,8 @@ def main() -> None:
                 continue
             res = rollout_batch(g1, policy, [ref])[0]
             print(row(name, res), flush=True)
+            if pictures is not None and res.verdict.upright:
+                travel_picture(g1, name, res, pictures)
             summary.setdefault(policy.name, []).append(res)
     print()
     for name, results in summary.items():

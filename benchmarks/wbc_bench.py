@@ -1,7 +1,6 @@
 """Benchmark of the ``wbc`` whole-body controller against the naive ``pd`` policy (issues 6, 13).
 
-Run: ./s3 bench wbc (all rows, wbc and pd), or with options inside the S3 environment:
-python benchmarks/wbc_bench.py [--legacy] [--no-pd] [name filter ...]
+Run: ./s3 bench wbc [--legacy] [--no-pd] [name filter ...]
 For each reference of a fixed suite (built here, deterministic), the procedural locomotion
 candidates and the real CMU captures in ../shared/data/cmu (direction and position matching;
 skipped with a note when absent), it rolls out ``wbc`` and ``pd`` (stance blends included, as the

@@ -122,3 +122,46 @@ def render_skeleton_sheet(clips: list[np.ndarray], path: str | Path, columns: in
     fig.savefig(path, dpi=70)
     plt.close(fig)
     return path
+
+
+def render_travel(g1: G1Model, q: np.ndarray, pos: np.ndarray, quat: np.ndarray, label: str,
+                  path: Path, size: tuple[int, int] = (640, 300),
+                  framing: np.ndarray | None = None) -> Path:
+    """Poses (F, 29) rad / (F, 3) m / (F, 4) wxyz drawn together from one fixed side camera,
+    with a 1 m ruler on the floor, so the distance between them shows. ``framing`` (K, 3) m:
+    the positions the camera and ruler are placed for (default ``pos``; pass the same to two
+    pictures to compare them)."""
+    from PIL import Image, ImageDraw
+    box = pos if framing is None else framing
+    lo, hi = box.min(axis=0), box.max(axis=0)
+    width, height = size
+    renderer = mujoco.Renderer(g1.model, height=height, width=width)
+    camera = mujoco.MjvCamera()
+    camera.type = mujoco.mjtCamera.mjCAMERA_FREE
+    camera.lookat[:] = (lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0, 0.6
+    camera.distance, camera.azimuth, camera.elevation = 5.5, 90.0, -12.0
+    data = mujoco.MjData(g1.model)
+
+    def render(p, o, joints):
+        data.qpos[0:3], data.qpos[3:7], data.qpos[g1.qpos_adr] = p, o, joints
+        mujoco.mj_forward(g1.model, data)
+        renderer.update_scene(data, camera=camera)
+        for x in np.arange(np.floor(lo[0]), np.ceil(hi[0]) + 1.0):  # 1 m ticks
+            if renderer.scene.ngeom < renderer.scene.maxgeom:
+                mujoco.mjv_initGeom(renderer.scene.geoms[renderer.scene.ngeom],
+                                    mujoco.mjtGeom.mjGEOM_BOX, np.array([0.02, 0.4, 0.002]),
+                                    np.array([x, lo[1], 0.002]), np.eye(3).ravel(),
+                                    np.array([1.0, 0.8, 0.1, 1.0], dtype=np.float32))
+                renderer.scene.ngeom += 1
+        return renderer.render().astype(int)
+
+    background = render(np.array([0.0, 0.0, -20.0]), quat[0], joints=q[0])
+    image = background.copy()
+    for p, o, joints in zip(pos, quat, q):
+        frame = render(p, o, joints)
+        robot = np.abs(frame - background).sum(axis=2) > 30
+        image[robot] = frame[robot]
+    renderer.close()
+    picture = Image.fromarray(image.astype(np.uint8))
+    ImageDraw.Draw(picture).text((8, 8), label + "; yellow ticks every 1 m", fill=(255, 255, 255))
+    return save_png(np.asarray(picture), path)
