@@ -655,10 +655,23 @@ class SelectorNode(Node):
         self.ended.pop(request.request_id, None)
         return GoalResponse.ACCEPT
 
+    def generator_matched(self) -> bool:
+        """Whether a generator's /s3/prompt subscription is matched with the prompt publisher.
+
+        A generator is a node that publishes /s3/requests. Other nodes subscribe to /s3/prompt
+        too (the recorder does), so a matched subscriber alone proves nothing: at least one
+        more reader than there are non-generator subscribers must be matched."""
+        generators = {(i.node_name, i.node_namespace)
+                      for i in self.get_publishers_info_by_topic("/s3/requests")}
+        subscribers = self.get_subscriptions_info_by_topic("/s3/prompt")
+        others = sum((i.node_name, i.node_namespace) not in generators for i in subscribers)
+        return (len(subscribers) > others
+                and self.prompt_pub.get_subscription_count() > others)
+
     def send_prompts(self) -> None:
         """Publish the goals' prompts once a generator subscribes: a prompt published before
         discovery matched the generator would be lost, and the goal would wait its deadline."""
-        if not self.unsent_prompts or self.prompt_pub.get_subscription_count() == 0:
+        if not self.unsent_prompts or not self.generator_matched():
             return
         for request in self.unsent_prompts:
             goal = self.goals.get(request.request_id)
