@@ -7,7 +7,7 @@ is :func:`s3.robot_reference.reference_hash` of the reference that was rolled ou
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -104,12 +104,9 @@ class Outcome:
 def outcome_from_verdict(v: criteria.Verdict, *, request_id: str, candidate_index: int,
                          retargeter: str, **extra) -> Outcome:
     """An Outcome holding ``v``'s fields; ``extra`` sets the others (policy, hash, ...)."""
-    fields = {name: getattr(v, name) for name in (
-        "gate", "upright", "tracked", "tracking_error", "min_pelvis_height", "max_tilt",
-        "max_joint_rate", "max_joint_rate_rollout", "start_deviation", "above_export_floor",
-        "fallen_reason", "failed_part", "time_of_fall", "base_error_mean", "base_error_max",
-        "heading_error_max", "travel_asked", "travel_achieved", "tracked_strict", "gate_strict")}
+    carried = {f.name for f in fields(Outcome)}  # the verdict's ``fallen`` is ``not upright``
+    values = {f.name: getattr(v, f.name) for f in fields(criteria.Verdict) if f.name in carried}
     return Outcome(request_id=request_id, candidate_index=candidate_index, retargeter=retargeter,
-                   **fields, **extra)
+                   **values, **extra)
 
 
