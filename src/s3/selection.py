@@ -11,6 +11,9 @@ tracking error e). Beside it the selection reports, on the same candidates:
   and sign-aligned so that larger is riskier;
 - oracle any-of-N: whether any outcome passed the gate.
 
+Beyond the paper, :func:`semantic_select` breaks near-ties in tracking error by how well the
+executed motion matches the text (the evaluation's fifth arm).
+
 Deterministic ties: equal ranks go to the lower candidate index, then to the retargeter that
 comes first in the order given (retargeters not in that order after it, by name). Outcomes
 whose rollout failed (``error``) count as REJECT and are never chosen.
@@ -19,7 +22,7 @@ whose rollout failed (``error``) count as REJECT and are never chosen.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -236,3 +239,43 @@ def choices_by_criterion(outcomes: Sequence[Outcome], retargeters: Sequence[str]
     executable), so a report can show the paper's choice beside the strict one."""
     return {name: select(outcomes, retargeters=retargeters, criterion=name).chosen
             for name in CRITERIA}
+
+
+SEMANTIC_E_TOLERANCE = 0.02
+"""rad: how much more tracking error than the best candidate's a candidate may have and still
+compete on text-motion match (about a fifth of a typical e of 0.1 rad: differences below it are
+within what a different seed of the same motion changes)."""
+
+
+def semantic_select(outcomes: Sequence[Outcome], match_distance: Mapping[tuple[int, str], float],
+                    *, retargeters: Sequence[str] = (), criterion: str = "paper",
+                    e_tolerance: float = SEMANTIC_E_TOLERANCE) -> Outcome | None:
+    """Semantic-aware selection (beyond the paper): among the outcomes of the best gate level
+    whose tracking error is within ``e_tolerance`` rad of that level's best, the one whose
+    executed motion matches the text best.
+
+    ``match_distance`` maps an outcome's key (candidate_index, retargeter) to its text-motion
+    distance (lower = better match: the evaluator's matching distance, or a fallback such as
+    the executed motion's distance to the generated one). Outcomes without a finite distance
+    compete after those with one; ties, and a pool with no distances at all, fall back to the
+    ranking of ``criterion`` (so the choice is then :func:`select`'s). None when nothing is
+    executable. ValueError for a negative or non-finite tolerance.
+    """
+    if not (math.isfinite(e_tolerance) and e_tolerance >= 0.0):
+        raise ValueError(f"e_tolerance must be a finite number >= 0 rad, got {e_tolerance}")
+    rank = rank_function(criterion)
+    table = sorted(outcomes, key=_order_key(retargeters))
+    order = {id(o): i for i, o in enumerate(table)}
+    eligible = sorted((o for o in table if not o.error and rank(o)[0] < criteria.REJECT),
+                      key=lambda o: (rank(o), order[id(o)]))
+    if not eligible:
+        return None
+    level, best_e = rank(eligible[0])
+    near = [o for o in eligible if rank(o)[0] == level and rank(o)[1] <= best_e + e_tolerance]
+
+    def distance(o: Outcome) -> float:
+        d = match_distance.get(o.key, math.nan)
+        return float(d) if d is not None and math.isfinite(d) else math.inf
+
+    # ``near`` is in rank order, so min() keeps the best-tracked of equal distances.
+    return min(near, key=distance)
