@@ -1,4 +1,9 @@
-"""Each stage installs and runs alone: no node package imports another, the core has no rclpy."""
+"""Each stage installs and runs alone: no node package imports another, the core has no rclpy.
+
+The evaluation tool ``s3_eval`` composes the stages in-process, so it may import the core and the
+generator, retargeter and verifier packages (and ROS, for ``--graph``), but no other node package;
+nothing imports it: not a node package, not the core (``./s3 eval`` runs it in a subprocess).
+"""
 
 import ast
 from pathlib import Path
@@ -9,6 +14,8 @@ from conftest import ROOT
 
 NODE_PACKAGES = ("s3_generator", "s3_retarget", "s3_verifier", "s3_selector", "s3_bridge_g1",
                  "s3_recorder")
+TOOL_PACKAGE = "s3_eval"
+TOOL_MAY_IMPORT = {"s3_generator", "s3_retarget", "s3_verifier"}
 
 
 def imported_modules(path: Path) -> set[str]:
@@ -30,14 +37,14 @@ def sources(folder: Path) -> list[Path]:
 def test_a_node_package_imports_no_other_node_package(package):
     offenders = []
     for path in sources(ROOT / package / package):
-        others = imported_modules(path) & (set(NODE_PACKAGES) - {package})
+        others = imported_modules(path) & (set(NODE_PACKAGES) - {package} | {TOOL_PACKAGE})
         if others:
             offenders.append(f"{path.relative_to(ROOT)} imports {sorted(others)}")
     assert not offenders, "\n".join(offenders)
 
 
 def test_the_core_library_imports_no_ros_and_no_node_package():
-    forbidden = {"rclpy", "s3_ros", "s3_msgs", "unitree_hg", *NODE_PACKAGES}
+    forbidden = {"rclpy", "s3_ros", "s3_msgs", "unitree_hg", *NODE_PACKAGES, TOOL_PACKAGE}
     offenders = []
     for path in sources(ROOT / "src" / "s3"):
         bad = imported_modules(path) & forbidden
@@ -51,3 +58,17 @@ def test_package_manifests_declare_no_other_node_package():
         xml = (ROOT / package / "package.xml").read_text()
         for other in set(NODE_PACKAGES) - {package}:
             assert f">{other}<" not in xml, f"{package}/package.xml depends on {other}"
+
+
+def test_the_eval_tool_imports_only_the_core_and_the_three_stages():
+    offenders = []
+    for path in sources(ROOT / TOOL_PACKAGE):
+        bad = imported_modules(path) & (set(NODE_PACKAGES) - TOOL_MAY_IMPORT)
+        if bad:
+            offenders.append(f"{path.relative_to(ROOT)} imports {sorted(bad)}")
+    assert not offenders, "\n".join(offenders)
+
+
+def test_the_eval_tool_is_built_with_the_workspace():
+    from s3.bootstrap import COLCON_PACKAGES
+    assert TOOL_PACKAGE in COLCON_PACKAGES

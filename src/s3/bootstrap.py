@@ -35,7 +35,7 @@ REQUIREMENTS = ROOT / "requirements.txt"
 
 # Colcon packages of the workspace, in the folders colcon is pointed at.
 COLCON_PACKAGES = ("s3_msgs", "unitree_hg", "s3_ros", "s3_generator", "s3_retarget", "s3_verifier",
-                   "s3_selector", "s3_bridge_g1", "s3_recorder")
+                   "s3_selector", "s3_bridge_g1", "s3_recorder", "s3_eval")
 
 COMMANDS: dict[str, str] = {
     "demo": "run the main job on the embedded defaults (what exists of the pipeline, end to end)",
