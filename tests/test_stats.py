@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.stats import pearsonr
+from scipy.stats import binomtest, pearsonr
 from sklearn.metrics import roc_auc_score
 
 from s3.stats import auroc, pearson_r, wilson_interval
@@ -73,3 +73,20 @@ def test_wilson_interval_refuses_impossible_counts():
         wilson_interval(0, 0)
     with pytest.raises(ValueError, match="0..3"):
         wilson_interval(4, 3)
+
+
+@pytest.mark.parametrize("k, n", [(0, 1), (1, 1), (3, 8), (8, 8), (167, 200), (179, 200), (0, 200)])
+def test_wilson_interval_equals_scipy(k, n):
+    ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    lo, hi = wilson_interval(k, n)
+    assert (lo, hi) == (pytest.approx(ci.low, abs=1e-12), pytest.approx(ci.high, abs=1e-12))
+
+
+def test_pearson_r_and_auroc_by_hand():
+    # x - mean = (-1, 0, 1), y - mean = (-4/3, -1/3, 5/3): r = 3 / sqrt(2 * 42/9).
+    assert pearson_r([1.0, 2.0, 3.0], [1.0, 2.0, 4.0]) == pytest.approx(3 / np.sqrt(2 * 42 / 9))
+    # Positives 0.9, 0.3 against negatives 0.8, 0.1: 3 of 4 pairs ordered.
+    assert auroc([1, 0, 1, 0], [0.9, 0.8, 0.3, 0.1]) == pytest.approx(0.75)
+    # Positives 0.9, 0.5 against negatives 0.5, 0.6: 2 pairs ordered, one tie (a half), of 4.
+    assert auroc([1, 0, 1, 0], [0.9, 0.5, 0.5, 0.6]) == pytest.approx(0.625)
+    assert auroc([1, 1, 0, 0], [0.1, 0.2, 0.3, 0.4]) == 0.0
