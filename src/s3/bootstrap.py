@@ -54,6 +54,10 @@ COMMANDS: dict[str, str] = {
               "./s3 replay LOG [--labels FILE] [--out DIR]",
     "console": "the operator console, a web page on the running graph (starts ./s3 up when "
                "none runs): ./s3 console [--host H] [--port P] [--token T] [--no-graph]",
+    "eval": "the evaluation: prompts x N samples x retargeters rolled out (cached, parallel), "
+            "then the per-sample table and the report: ./s3 eval PROMPTS [--n 8] "
+            "[--retargeters direction,position] [--policy P] [--out DIR] [--workers K] "
+            "[--motions DIR] [--graph] [--sample-counts CATEGORY=COUNT,...] (--help for more)",
     "setup": "only create or update the environment and the build",
 }
 

@@ -385,8 +385,13 @@ def cmd_console(args: list[str]) -> int:
             graph.wait()
 
 
+def cmd_eval(args: list[str]) -> int:
+    """The evaluation tool (package s3_eval) in its own process: the core never imports it."""
+    return subprocess.call([sys.executable, "-m", "s3_eval", *args])
+
+
 def main(argv: list[str]) -> int:
-    handlers = {"console": cmd_console, "test": cmd_test, "demo": cmd_demo, "launch": cmd_launch, "bench": cmd_bench,
+    handlers = {"eval": cmd_eval, "console": cmd_console, "test": cmd_test, "demo": cmd_demo, "launch": cmd_launch, "bench": cmd_bench,
                 "prompt": cmd_prompt, "export": cmd_export, "up": cmd_up, "status": cmd_status,
                 "replay": cmd_replay}
     if not argv or argv[0] not in COMMANDS or argv[0] not in handlers:
