@@ -5,32 +5,9 @@ MuJoCo's kinematics and reads one point per HumanML3D joint, so that a retargete
 compared with its source (keypoint distance, the verifier's motion-matching checks) in the
 source's own format: (T, 22, 3) m, world frame, Z-up, at 20 fps by default.
 
-Each HumanML3D joint is a fixed point on one robot body: ``body origin + R_body @ offset``, the
-offset in the body frame (x forward, y left, z up at the zero pose). Offsets are metres; the
-heights quoted are of the default stance with the pelvis at ``nominal_pelvis_height``.
-
-============  ======================  ================  ======================================
-HumanML3D     robot body              offset (m)        why
-============  ======================  ================  ======================================
-pelvis        pelvis                  0                 the floating base, HumanML3D's root
-l/r_hip       l/r_hip_roll_link       0                 hip roll axis, at hip height (0.63 m)
-spine1        torso_link              (0, 0, 0.045)     31 %, 64 %, 77 % of the pelvis->
-spine2        torso_link              (0, 0, 0.140)     shoulder height, as in SMPL; torso_link
-spine3        torso_link              (0, 0, 0.180)     sits on the waist, 4.4 cm up the pelvis
-l/r_knee      l/r_knee_link           0                 knee pitch axis
-l/r_ankle     l/r_ankle_roll_link     0                 ankle joint centre, 3.5 cm over the sole
-l/r_foot      l/r_ankle_roll_link     (0.10, 0, -0.03)  ball of the foot: 10 cm ahead of the
-                                                        ankle (soles reach 14 cm), 5 mm over
-                                                        the floor like SMPL's toe joint
-neck          torso_link              (0, 0, 0.300)     bottom of the head shell (the head
-head          torso_link              (0.01, 0, 0.400)  mesh spans torso z 0.28..0.49); centre
-l/r_collar    torso_link              (0, +-0.06,       between the sternum and the shoulder
-                                      0.255)            pitch joint (torso y +-0.10, z 0.248)
-l/r_shoulder  l/r_shoulder_roll_link  0                 where shoulder pitch and roll axes meet
-l/r_elbow     l/r_elbow_link          0                 elbow axis
-l/r_wrist     l/r_wrist_yaw_link      0                 end of the wrist chain, 0.18 m from the
-                                                        elbow (a scaled human forearm)
-============  ======================  ================  ======================================
+Each HumanML3D joint is a fixed point on one robot body; the table of bodies and offsets,
+and the forward kinematics, live in :mod:`s3.g1_joints22` (the evaluator projects executed
+rollouts with the same map).
 
 The resampling helpers (:func:`resample_times`, :func:`interpolate_linear`,
 :func:`interpolate_cubic`, :func:`interpolate_quaternions`) are shared with the retargeters: a
@@ -41,68 +18,16 @@ repeat it).
 
 from __future__ import annotations
 
-import mujoco
 import numpy as np
 
 from s3 import humanml3d as hm
+from s3.g1_joints22 import KEYPOINT_BODIES, keypoint_bodies, keypoints_from_qpos
 from s3.g1_model import G1Model
 from s3.robot_reference import RobotReference
 
-KEYPOINT_BODIES: tuple[tuple[str, str, tuple[float, float, float]], ...] = (
-    ("pelvis", "pelvis", (0.0, 0.0, 0.0)),
-    ("left_hip", "left_hip_roll_link", (0.0, 0.0, 0.0)),
-    ("right_hip", "right_hip_roll_link", (0.0, 0.0, 0.0)),
-    ("spine1", "torso_link", (0.0, 0.0, 0.045)),
-    ("left_knee", "left_knee_link", (0.0, 0.0, 0.0)),
-    ("right_knee", "right_knee_link", (0.0, 0.0, 0.0)),
-    ("spine2", "torso_link", (0.0, 0.0, 0.14)),
-    ("left_ankle", "left_ankle_roll_link", (0.0, 0.0, 0.0)),
-    ("right_ankle", "right_ankle_roll_link", (0.0, 0.0, 0.0)),
-    ("spine3", "torso_link", (0.0, 0.0, 0.18)),
-    ("left_foot", "left_ankle_roll_link", (0.10, 0.0, -0.03)),
-    ("right_foot", "right_ankle_roll_link", (0.10, 0.0, -0.03)),
-    ("neck", "torso_link", (0.0, 0.0, 0.30)),
-    ("left_collar", "torso_link", (0.0, 0.06, 0.255)),
-    ("right_collar", "torso_link", (0.0, -0.06, 0.255)),
-    ("head", "torso_link", (0.01, 0.0, 0.40)),
-    ("left_shoulder", "left_shoulder_roll_link", (0.0, 0.0, 0.0)),
-    ("right_shoulder", "right_shoulder_roll_link", (0.0, 0.0, 0.0)),
-    ("left_elbow", "left_elbow_link", (0.0, 0.0, 0.0)),
-    ("right_elbow", "right_elbow_link", (0.0, 0.0, 0.0)),
-    ("left_wrist", "left_wrist_yaw_link", (0.0, 0.0, 0.0)),
-    ("right_wrist", "right_wrist_yaw_link", (0.0, 0.0, 0.0)),
-)
-"""(HumanML3D joint, robot body, offset in the body frame in m), in HumanML3D joint order."""
-
-assert tuple(k[0] for k in KEYPOINT_BODIES) == hm.JOINT_NAMES
-
-
-def keypoint_bodies(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
-    """((22,) body ids, (22, 3) m offsets in each body's frame) of the HumanML3D keypoints."""
-    ids = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body)
-                    for _, body, _ in KEYPOINT_BODIES], dtype=np.int64)
-    if (ids < 0).any():
-        missing = [KEYPOINT_BODIES[i][1] for i in np.flatnonzero(ids < 0)]
-        raise ValueError(f"robot model lacks the bodies {', '.join(missing)}")
-    offsets = np.array([off for _, _, off in KEYPOINT_BODIES], dtype=np.float64)
-    return ids, offsets
-
-
-def keypoints_from_qpos(g1: G1Model, qpos: np.ndarray,
-                        data: mujoco.MjData | None = None) -> np.ndarray:
-    """(T, 22, 3) m world keypoints of (T, nq) MuJoCo configurations (one mj_kinematics each)."""
-    q = np.atleast_2d(np.asarray(qpos, dtype=np.float64))
-    model = g1.model
-    ids, offsets = keypoint_bodies(model)
-    data = data if data is not None else mujoco.MjData(model)
-    xpos = np.empty((q.shape[0], len(ids), 3))
-    xmat = np.empty((q.shape[0], len(ids), 9))
-    for t in range(q.shape[0]):
-        data.qpos[:] = q[t]
-        mujoco.mj_kinematics(model, data)
-        xpos[t] = data.xpos[ids]
-        xmat[t] = data.xmat[ids]
-    return xpos + np.einsum("tjab,jb->tja", xmat.reshape(q.shape[0], len(ids), 3, 3), offsets)
+__all__ = ["KEYPOINT_BODIES", "keypoint_bodies", "keypoints_from_qpos", "qpos_from_reference",
+           "robot_to_humanml3d", "resample_times", "interpolate_linear", "interpolate_cubic",
+           "continuous_quaternions", "interpolate_quaternions"]
 
 
 def qpos_from_reference(g1: G1Model, joint_pos: np.ndarray, base_pos: np.ndarray,

@@ -76,6 +76,13 @@ def yup_to_zup(joints_yup: np.ndarray) -> np.ndarray:
     return np.stack([j[..., 2], j[..., 0], j[..., 1]], axis=-1)
 
 
+def zup_to_yup(joints_zup: np.ndarray) -> np.ndarray:
+    """(..., 3) Z-up (forward +X, left +Y) -> HumanML3D Y-up (left +X, forward +Z); inverse of
+    ``yup_to_zup``."""
+    j = np.asarray(joints_zup)
+    return np.stack([j[..., 1], j[..., 2], j[..., 0]], axis=-1)
+
+
 def facing_yaw(joints: np.ndarray) -> float:
     """rad, heading about +Z of one Z-up frame (22, 3), from hips and shoulders.
 
