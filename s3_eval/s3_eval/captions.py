@@ -64,7 +64,7 @@ RULES: tuple[Rule, ...] = (
                                    r"|pick(s|ed|ing)?\b(\s+\w+){0,3}?\s+up|touch(es)? (his|her|their)"
                                    r" toes)\b"),
     Rule("category", "turning", _W + r"(turn\w*|spin\w*|rotat\w*|pivot\w*|twirl\w*|circle\w*"
-                                r"|around|u-turn)\b"),
+                                r"|around|u-turn|curv\w*)\b"),
     Rule("category", "locomotion", _W + r"(walk\w*|run|runs|running|ran|jog\w*|step\w*|march\w*"
                                    r"|stroll\w*|stride\w*|strides|pac(e|es|ing)|limp\w*"
                                    r"|sidestep\w*|shuffl\w*|sneak\w*|tiptoe\w*|moves? (forward|backward|"

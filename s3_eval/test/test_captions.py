@@ -1,5 +1,7 @@
 """Caption rules (category, exclusion, low pelvis), prompt readers and the stratified draw."""
 
+from pathlib import Path
+
 import pytest
 
 from s3.errors import S3Error
@@ -126,3 +128,14 @@ def test_sample_counts_parse_and_refuse_unknown_categories():
         parse_counts("dancing=3")
     with pytest.raises(S3Error, match="not a whole number"):
         parse_counts("turning=x")
+
+
+def test_the_benchmark_caption_set_is_stratified_as_its_sections_say():
+    section, counts = "", {}
+    for line in (Path(__file__).resolve().parents[2] / "benchmarks" / "eval_captions.txt").read_text().splitlines():
+        if line.startswith("# -- "):
+            section = line.removeprefix("# -- ").removesuffix(" --")
+        elif line and not line.startswith("#"):
+            assert category(line) == section and not exclusion_reasons(line), line
+            counts[section] = counts.get(section, 0) + 1
+    assert set(counts) == set(CATEGORIES) and min(counts.values()) >= 40
