@@ -320,6 +320,9 @@ class _RefKinematics:
     footholds: list[np.ndarray]  # per foot (P_s, 2) m, xy sole centre at each phase's start
                                  # (moved apart to min_step_width where the reference's are closer)
     sole_centre: np.ndarray  # (T, 2, 2) m, xy of each reference sole's centre
+    base_rot: np.ndarray     # (T, 3, 3) reference pelvis orientation (world from body)
+    steady: np.ndarray       # (T,) bool, both feet stay in the same contact phase over the
+                             # planner's preview window from this frame on
 
 
 @dataclass
@@ -375,6 +378,15 @@ def _into_hull(x: np.ndarray, pts: np.ndarray, margin: float) -> np.ndarray:
     t = np.clip(np.einsum("ij,ij->i", x - h, e) / np.maximum(np.einsum("ij,ij->i", e, e), 1e-12), 0.0, 1.0)
     proj = h + t[:, None] * e
     return proj[np.argmin(np.linalg.norm(proj - x, axis=1))]
+
+
+def _steady(phase: np.ndarray, window: int) -> np.ndarray:
+    """(T,) bool, per frame: both feet are in contact (``phase`` (T, 2) int >= 0) and stay in
+    the same phase over the ``window`` frames from it on (the window held on the last frame)."""
+    t = phase.shape[0]
+    changes = np.concatenate([[0], np.cumsum((phase[1:] != phase[:-1]).any(axis=1))])
+    last = np.minimum(np.arange(t) + window - 1, t - 1)
+    return (changes[last] == changes) & (phase >= 0).all(axis=1)
 
 
 def _rotation_vector(rot: np.ndarray) -> np.ndarray:
@@ -440,23 +452,42 @@ class WBCPolicy(Policy):
         self._edges = np.array([[mu, -mu, 0.0, 0.0], [0.0, 0.0, mu, -mu], [1.0, 1.0, 1.0, 1.0]])
         self._robots: list[_Robot] = []
         self._edge_cache: dict[int, np.ndarray] = {}
-        # Per geom: 0 a left-foot collision geom, 1 a right-foot one, -1 any other.
-        self._geom_side = np.full(m.ngeom, -1, dtype=np.int64)
+        # Per geom pair: 1 a left-foot geom with the floor, 2 a right-foot one, 0 any other.
+        self._floor_pair_bits = np.zeros((m.ngeom, m.ngeom), dtype=np.int64)
         for side in (0, 1):
-            self._geom_side[list(self.g1.foot_geom_ids[side])] = side
+            for g in self.g1.foot_geom_ids[side]:
+                self._floor_pair_bits[g, self.g1.floor_geom_id] = 1 << side
+                self._floor_pair_bits[self.g1.floor_geom_id, g] = 1 << side
         # m, height of each foot's body origin above the floor when its sole lies flat on it.
         self._flat_height = [float(-c[:, 2].min()) for c in self._corners]
         self._tau_max = np.asarray(g1_spec.EFFORT_LIMIT, dtype=float)
         self._kp_pd = self.config.pd_gain_fraction * np.asarray(g1_spec.KP, dtype=float)
         self._kd_pd = self.config.pd_gain_fraction * np.asarray(g1_spec.KD, dtype=float)
         nv = m.nv
+        if not (np.array_equal(self.g1.dof_adr, np.arange(6, nv)) and nv == 6 + 29):
+            raise ValueError("wbc expects the free joint's 6 dofs followed by the 29 actuated "
+                             f"ones in MuJoCo order; the model's joint dofs are {self.g1.dof_adr}")
         self._M = np.zeros((nv, nv))
         self._jp = np.zeros((3, nv))
-        self._jr = np.zeros((3, nv))
+        self._jcom = np.zeros((3, nv))
+        self._contact_jac = np.zeros((3 * 8, nv))
         w = np.zeros(29)
         w[_LEGS] = self.config.w_joint_legs
         w[_UPPER] = self.config.w_joint_upper
         self._w_joint = w
+        # Diagonal of the QP's acceleration Hessian from the joint task and the regulariser.
+        self._hq_diag = np.concatenate([np.zeros(6), w]) + self.config.w_qdd
+        self._w_com = np.array([self.config.w_com_xy, self.config.w_com_xy, self.config.w_com_z])
+        # Stacked task rows (2 feet x 6, CoM 3, pelvis 3): Jacobians, accelerations, weights.
+        self._task_jac = np.zeros((18, nv))
+        self._task_acc = np.zeros(18)
+        self._task_w = np.zeros(18)
+        self._qp_cache: dict[int, dict[str, np.ndarray]] = {}
+        self._foot_ids = np.asarray(self.g1.foot_ids)
+        # Per foot in its body frame: 4 sole corners, 4 QP contact points, the sole centre.
+        self._foot_pts = np.stack([np.concatenate([c, p, c.mean(axis=0, keepdims=True)])
+                                   for c, p in zip(self._corners, self._contact_pts)])
+        self._world = np.zeros((2, 9, 3))
 
     @property
     def infeasible_count(self) -> np.ndarray:
@@ -484,7 +515,9 @@ class WBCPolicy(Policy):
         foot_rot = np.zeros((t, 2, 3, 3))
         sole_min = np.zeros((t, 2))
         corners_xy = np.zeros((t, 2, 2))
+        base_rot = np.zeros((t, 9))
         for k in range(t):
+            mujoco.mju_quat2Mat(base_rot[k], ref.base_quat[k])
             d.qpos[0:3] = ref.base_pos[k]
             d.qpos[3:7] = ref.base_quat[k]
             d.qpos[g1.qpos_adr] = ref.joint_pos[k]
@@ -548,7 +581,8 @@ class WBCPolicy(Policy):
                               else np.zeros_like(com), ground=ground, qdd=qdd, cop=cop, dcm=dcm,
                               omega=omega, touchdown=next_touchdown(contact),
                               floor=floor, phase=phase, upcoming=upcoming, footholds=footholds,
-                              sole_centre=corners_xy)
+                              sole_centre=corners_xy, base_rot=base_rot.reshape(t, 3, 3),
+                              steady=_steady(phase, max(int(cfg.preview * ref.fps), 1)))
 
     # ------------------------------------------------------------------ act
     def act(self, state: RobotState, frame: np.ndarray) -> PolicyCommand:
@@ -584,6 +618,20 @@ class WBCPolicy(Policy):
             tau[i] = tau_qp - pd_now
         return PolicyCommand(q_target=q_t, dq_target=dq_t, kp=kp, kd=kd, tau_ff=tau)
 
+    def _forward(self, d: mujoco.MjData) -> None:
+        """The parts of MuJoCo's forward pass the QP reads, bit for bit what mj_fwdPosition and
+        mj_fwdVelocity compute for them, without the constraint assembly (a third of their
+        cost): body poses, the CoM, the joint-space inertia (armature included) into ``self._M``,
+        the contacts and the bias forces ``qfrc_bias``."""
+        m = self.g1.model
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_crb(m, d)
+        mujoco.mj_collision(m, d)
+        mujoco.mj_comVel(m, d)
+        mujoco.mj_rne(m, d, 0, d.qfrc_bias)
+        mujoco.mj_fullM(m, d, self._M)
+
     def _solve(self, rob: _Robot, state: RobotState, i: int, k: int) -> np.ndarray | None:
         g1, m, d, cfg, kin = self.g1, self.g1.model, rob.data, self.config, rob.kin
         nv = m.nv
@@ -593,24 +641,27 @@ class WBCPolicy(Policy):
         d.qvel[0:3] = state.base_lin_vel[i]
         d.qvel[3:6] = state.gyro[i]
         d.qvel[g1.dof_adr] = state.dq[i]
-        mujoco.mj_fwdPosition(m, d)
-        mujoco.mj_fwdVelocity(m, d)
-        mujoco.mj_fullM(m, d, self._M)
+        self._forward(d)
         M = self._M
         h = d.qfrc_bias.copy()
         qvel = d.qvel.copy()
-        jp, jr = self._jp, self._jr
+        # Both feet's sole corners, QP contact points and sole centre, world frame, (2, 9, 3).
+        foot_pos = d.xpos[self._foot_ids]
+        world = foot_pos[:, None, :] + self._foot_pts @ d.xmat[self._foot_ids].reshape(2, 3, 3).transpose(0, 2, 1)
+        self._world = world
 
-        touching = self._touching(d)
+        touching = self._touching(d, world)
         stance = [bool(kin.contact[k, s]) and touching[s] for s in (0, 1)]
         held = False
         held_target = None   # while a lift-off is held: centre of the other foot's gate region
         # Lift-off gate: a foot the schedule releases stays planted while the CoM is not yet
         # over the other (stance) foot, so the robot never lifts a foot it is leaning on.
-        com_xy = d.subtree_com[g1.pelvis_id, :2].copy()
-        jcom_pre = np.zeros((3, nv))
-        mujoco.mj_jacSubtreeCom(m, d, jcom_pre, g1.pelvis_id)
-        omega_pre = np.sqrt(9.81 / max(float(d.subtree_com[g1.pelvis_id, 2]), 0.3))
+        com = d.subtree_com[g1.pelvis_id].copy()
+        com_xy = com[:2].copy()
+        jcom = self._jcom
+        mujoco.mj_jacSubtreeCom(m, d, jcom, g1.pelvis_id)
+        vcom = jcom @ qvel
+        omega_pre = np.sqrt(9.81 / max(float(com[2]), 0.3))
         rot_pelvis = d.xmat[g1.pelvis_id].reshape(3, 3)
         for s in (0, 1):
             if kin.contact[k, s]:
@@ -630,7 +681,7 @@ class WBCPolicy(Policy):
             pts = (d.xpos[body] + self._gate_pts[o] @ d.xmat[body].reshape(3, 3).T)[:, :2]
             lo, hi = pts.min(axis=0), pts.max(axis=0)
             # Capturable on the other foot: its DCM lies within that foot's CoP region.
-            xi = com_xy + (jcom_pre @ d.qvel)[:2] / omega_pre
+            xi = com_xy + vcom[:2] / omega_pre
             tol = cfg.liftoff_com_tolerance
             outside = bool(np.any(xi < lo - tol) or np.any(xi > hi + tol))
             if outside and rob.paused < cfg.max_pause * rob.ref.fps:
@@ -645,43 +696,38 @@ class WBCPolicy(Policy):
         else:
             rob.paused = 0
 
-        hq = np.zeros((nv, nv))
-        gq = np.zeros(nv)
-
-        def add(jac: np.ndarray, acc: np.ndarray, w: np.ndarray | float) -> None:
-            wj = jac * (np.asarray(w)[:, None] if np.ndim(w) else w)
-            hq[:] += wj.T @ jac
-            gq[:] -= wj.T @ acc
-
+        # The weighted tasks, stacked: rows of J (task Jacobians), a (desired accelerations) and
+        # w (weights); the cost is sum_rows w (J qdd - a)^2, assembled in one product below.
+        J, a, w = self._task_jac, self._task_acc, self._task_w
+        r = 0
         # Feet: stance (zero acceleration) or swing (pose tracking); contact Jacobians.
         # Reference -> actual horizontal offset: from the stance feet (the pelvis in flight).
-        jc_rows = []
-        support_pts: list[np.ndarray] = []
-        pts_z: list[float] = []
-        shifts = [d.xpos[g1.foot_ids[s], :2] - kin.foot_pos[k, s, :2] for s in (0, 1) if stance[s]]
+        jc = self._contact_jac       # (3 nc, nv) point Jacobians of the stance contact points
+        nc = 0
+        support: list[np.ndarray] = []
+        shifts = [foot_pos[s, :2] - kin.foot_pos[k, s, :2] for s in (0, 1) if stance[s]]
         base_shift = (np.mean(shifts, axis=0) if shifts
                       else state.base_pos[i, :2] - rob.ref.base_pos[k, :2])
         for s in (0, 1):
             if rob.was_stance[s] and not stance[s]:   # lift-off: where the foot left from
-                rob.lift_pos[s] = d.xpos[g1.foot_ids[s], :2]
+                rob.lift_pos[s] = foot_pos[s, :2]
                 rob.lift_frame[s] = k
             rob.was_stance[s] = stance[s]
-        xi_now = com_xy + (jcom_pre @ qvel)[:2] / omega_pre
+        xi_now = com_xy + vcom[:2] / omega_pre
         plan = self._plan(rob, d, k, stance, omega_pre) if cfg.planner else None
         for s in (0, 1):
             body = g1.foot_ids[s]
+            jp, jr, jf = J[r:r + 3], J[r + 3:r + 6], J[r:r + 6]
             mujoco.mj_jacBody(m, d, jp, jr, body)
-            jf = np.vstack([jp, jr])
             vf = jf @ qvel
             if stance[s]:
-                add(jf, -cfg.kd_stance * vf, cfg.w_stance)
-                rot = d.xmat[body].reshape(3, 3)
-                for c in self._contact_pts[s]:
-                    p = d.xpos[body] + rot @ c
-                    mujoco.mj_jac(m, d, jp, jr, p, body)
-                    jc_rows.append(jp.copy())
-                    support_pts.append(p[:2])
-                    pts_z.append(p[2])
+                a[r:r + 6] = -cfg.kd_stance * vf
+                w[r:r + 6] = cfg.w_stance
+                pts = world[s, 4:8]
+                for c in range(4):
+                    mujoco.mj_jac(m, d, jc[3 * nc:3 * nc + 3], None, pts[c], body)
+                    nc += 1
+                support.append(pts)
             else:
                 v_des = kin.foot_vel[k, s].copy()
                 if cfg.planner:
@@ -689,26 +735,24 @@ class WBCPolicy(Policy):
                                                 plan, v_des)
                 else:
                     p_des = self._capture_swing(rob, d, s, k, stance, base_shift, com_xy,
-                                                jcom_pre @ qvel, omega_pre, rot_pelvis)
+                                                vcom, omega_pre, rot_pelvis)
                 if kin.contact[k, s] and not touching[s]:
                     # Due to land but not down yet: reach for the floor.
                     p_des[2] -= cfg.landing_depth
                     v_des[2] = min(v_des[2], -cfg.landing_speed)
                 rot = d.xmat[body].reshape(3, 3)
                 e_rot = _rotation_vector(kin.foot_rot[k, s] @ rot.T)
-                acc = np.concatenate([cfg.kp_swing * (p_des - d.xpos[body]) + cfg.kd_swing * (v_des - vf[:3]),
-                                      cfg.kp_swing * e_rot - cfg.kd_swing * vf[3:]])
-                add(jf, acc, cfg.w_swing)
+                a[r:r + 3] = cfg.kp_swing * (p_des - foot_pos[s]) + cfg.kd_swing * (v_des - vf[:3])
+                a[r + 3:r + 6] = cfg.kp_swing * e_rot - cfg.kd_swing * vf[3:]
+                w[r:r + 6] = cfg.w_swing
+            r += 6
 
         # Centre of mass.
-        jcom = np.zeros((3, nv))
-        mujoco.mj_jacSubtreeCom(m, d, jcom, g1.pelvis_id)
-        com = d.subtree_com[g1.pelvis_id].copy()
-        vcom = jcom @ qvel
         com_des = kin.com[k].copy()
         com_des[2] -= kin.floor[k] if cfg.planner else kin.ground
-        if support_pts:
-            pts = np.array(support_pts)
+        if support:
+            pts3 = np.concatenate(support)
+            pts = pts3[:, :2]
             if cfg.planner:
                 com_des[:2] = plan[1][0]
                 if len(pts) > 4:   # double support: the DCM leads the support by at most this
@@ -716,8 +760,7 @@ class WBCPolicy(Policy):
                     com_des[:2] = np.clip(com_des[:2], lo - cfg.dcm_lead_double, hi + cfg.dcm_lead_double)
             elif cfg.com_from_feet:
                 # The previewed weight shares applied to the actual sole centres.
-                centres = [(d.xpos[g1.foot_ids[f]] + d.xmat[g1.foot_ids[f]].reshape(3, 3)
-                            @ self._corners[f].mean(axis=0))[:2] for f in (0, 1)]
+                centres = world[:, 8, :2]
                 com_des[:2] = kin.load[k, 0] * centres[0] + kin.load[k, 1] * centres[1]
                 if held_target is not None and cfg.held_to_next_foot:
                     com_des[:2] = held_target
@@ -729,10 +772,10 @@ class WBCPolicy(Policy):
         else:
             com_des[:2] = kin.com[k, :2] + base_shift
         acc_com = cfg.kp_com * (com_des - com) - cfg.kd_com * vcom
-        if support_pts and cfg.dcm_gain > 0.0:
+        if support and cfg.dcm_gain > 0.0:
             # Horizontal: divergent-component-of-motion control (LIPM). xi = c + v / omega; the
             # CoP that drives xi to its target, clamped into the support box, sets c_ddot.
-            omega = np.sqrt(9.81 / max(com[2] - float(np.min(pts_z)), 0.3))
+            omega = np.sqrt(9.81 / max(com[2] - float(pts3[:, 2].min()), 0.3))
             xi = com[:2] + vcom[:2] / omega
             cop = xi + cfg.dcm_gain * (xi - com_des[:2])
             if cfg.planner:
@@ -746,60 +789,69 @@ class WBCPolicy(Policy):
                 lo, hi = pts.min(axis=0) + cfg.cop_margin, pts.max(axis=0) - cfg.cop_margin
                 cop = np.clip(cop, np.minimum(lo, hi), np.maximum(lo, hi))
             acc_com[:2] = omega ** 2 * (com[:2] - cop)
-        add(jcom, acc_com, np.array([cfg.w_com_xy, cfg.w_com_xy, cfg.w_com_z]))
+        J[r:r + 3] = jcom
+        a[r:r + 3] = acc_com
+        w[r:r + 3] = self._w_com
+        r += 3
 
         # Pelvis orientation.
-        mujoco.mj_jacBody(m, d, jp, jr, g1.pelvis_id)
+        jr = J[r:r + 3]
+        mujoco.mj_jacBody(m, d, self._jp, jr, g1.pelvis_id)
         rot_p = d.xmat[g1.pelvis_id].reshape(3, 3)
-        rot_des = np.zeros(9)
-        mujoco.mju_quat2Mat(rot_des, rob.ref.base_quat[k])
-        e_p = _rotation_vector(rot_des.reshape(3, 3) @ rot_p.T)
-        add(jr.copy(), cfg.kp_pelvis * e_p - cfg.kd_pelvis * (jr @ qvel), cfg.w_pelvis)
+        e_p = _rotation_vector(kin.base_rot[k] @ rot_p.T)
+        a[r:r + 3] = cfg.kp_pelvis * e_p - cfg.kd_pelvis * (jr @ qvel)
+        w[r:r + 3] = cfg.w_pelvis
+        r += 3
 
-        # Joint tracking (actuated coordinates).
+        jt, wa = J[:r], w[:r]
+        hq = jt.T @ (wa[:, None] * jt)
+        gq = -(jt.T @ (wa * a[:r]))
+        # Joint tracking (actuated coordinates) and the acceleration regulariser: diagonal.
         q_ref, dq_ref = rob.ref.joint_pos[k], rob.ref.joint_vel[k]
         acc_j = (cfg.kp_joint * (q_ref - state.q[i]) + cfg.kd_joint * (dq_ref - state.dq[i])
                  + kin.qdd[k])
-        adr = g1.dof_adr
-        hq[adr, adr] += self._w_joint
-        gq[adr] -= self._w_joint * acc_j
-        hq[np.arange(nv), np.arange(nv)] += cfg.w_qdd
+        gq[6:] -= self._w_joint * acc_j
+        hq.flat[::nv + 1] += self._hq_diag
 
         # Contact forces: f = G beta per corner, (3 nc, 4 nc).
-        nc = len(jc_rows)
         nb = 4 * nc
+        qp = self._qp_buffers(nb)
+        H, f, A, bu, bl = qp["H"], qp["f"], qp["A"], qp["bu"], qp["bl"]
         if nc:
-            jc = np.vstack(jc_rows)                             # (3 nc, nv)
-            gblk = self._edge_blocks(nc)                        # (3 nc, 4 nc)
-            jtg = jc.T @ gblk                                   # (nv, nb)
-        else:
-            jtg = np.zeros((nv, 0))
-        nx = nb + nv
-        H = np.zeros((nx, nx))
-        f = np.zeros(nx)
-        H[:nb, :nb] = cfg.w_beta * np.eye(nb)
+            jtg = jc[:3 * nc].T @ self._edge_blocks(nc)  # (nv, nb)
+            A[:, :nb] = -jtg
         H[nb:, nb:] = hq
         f[nb:] = gq
-        # Rows of M qdd - Jc^T G beta = -h:  floating base (equality) and actuated (bounds).
-        dyn = np.hstack([-jtg, M])                              # (nv, nx)
-        base_rows = np.arange(6)
-        act_rows = adr
-        A = np.vstack([dyn[base_rows], dyn[act_rows]])
-        bu = np.concatenate([np.full(nb, _INF), -h[base_rows], self._tau_max - h[act_rows]])
-        bl = np.concatenate([np.zeros(nb), -h[base_rows], -self._tau_max - h[act_rows]])
-        sense = np.concatenate([np.zeros(nb, dtype=np.int32), np.full(6, 5, dtype=np.int32),
-                                np.zeros(29, dtype=np.int32)])
-        x, _, exitflag, _ = daqp.solve(np.ascontiguousarray(H), f, np.ascontiguousarray(A),
-                                        bu, bl, sense)
+        # Rows of M qdd - Jc^T G beta = -h: floating base (equality) and actuated (bounds).
+        A[:, nb:] = M
+        bu[nb:nb + 6] = -h[:6]
+        bl[nb:nb + 6] = -h[:6]
+        bu[nb + 6:] = self._tau_max - h[6:]
+        bl[nb + 6:] = -self._tau_max - h[6:]
+        x, _, exitflag, _ = daqp.solve(H, f, A, bu, bl, qp["sense"])
         if exitflag < 1 or not np.all(np.isfinite(x)):
             return None
-        qdd = x[nb:]
-        tau_full = M @ qdd + h - jtg @ x[:nb]
-        self._debug = {"acc_com_des": acc_com, "acc_com": jcom @ qdd, "com": com, "com_des": com_des,
-                       "forces": (gblk @ x[:nb]).reshape(-1, 3) if nb else np.zeros((0, 3)),
-                       "tau": tau_full[act_rows], "stance": stance, "vcom": vcom,
-                       "support": np.array(support_pts), "cop_des": cop if support_pts else None}
-        return np.clip(tau_full[act_rows], -self._tau_max, self._tau_max)
+        tau = M[6:] @ x[nb:] + h[6:]
+        if nc:
+            tau -= jtg[6:] @ x[:nb]
+        return np.clip(tau, -self._tau_max, self._tau_max)
+
+    def _qp_buffers(self, nb: int) -> dict[str, np.ndarray]:
+        """The QP's arrays for ``nb`` contact-force variables (0, 16 or 32), allocated once:
+        H (nx, nx), f (nx,), A (nv, nx), bu, bl (nb + nv,), sense (nb + nv,) int32, with their
+        constant parts (the force block of H, the force bounds, the constraint kinds) set."""
+        if nb not in self._qp_cache:
+            nv = self.g1.model.nv
+            nx = nb + nv
+            H = np.zeros((nx, nx))
+            H[:nb, :nb] = self.config.w_beta * np.eye(nb)
+            self._qp_cache[nb] = {
+                "H": H, "f": np.zeros(nx), "A": np.zeros((nv, nx)),
+                "bu": np.concatenate([np.full(nb, _INF), np.zeros(nv)]),
+                "bl": np.zeros(nb + nv),
+                "sense": np.concatenate([np.zeros(nb, dtype=np.int32), np.full(6, 5, dtype=np.int32),
+                                         np.zeros(nv - 6, dtype=np.int32)])}
+        return self._qp_cache[nb]
 
     def _capture_swing(self, rob: _Robot, d: mujoco.MjData, s: int, k: int, stance: list[bool],
                        base_shift: np.ndarray, com_xy: np.ndarray, vcom: np.ndarray,
@@ -847,10 +899,9 @@ class WBCPolicy(Policy):
                 p_des[:2] += (cfg.min_step_width - width) * side * lat
         return p_des
 
-    def _sole_centre(self, d: mujoco.MjData, s: int) -> np.ndarray:
-        """(2,) m, xy of foot ``s``'s sole centre in the simulation."""
-        body = self.g1.foot_ids[s]
-        return (d.xpos[body] + d.xmat[body].reshape(3, 3) @ self._corners[s].mean(axis=0))[:2]
+    def _sole_centre(self, s: int) -> np.ndarray:
+        """(2,) m, xy of foot ``s``'s sole centre in the simulation, this tick."""
+        return self._world[s, 8, :2]
 
     def _plan(self, rob: _Robot, d: mujoco.MjData, k: int, stance: list[bool],
               omega: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -863,37 +914,34 @@ class WBCPolicy(Policy):
         t = kin.contact.shape[0]
         for s in (0, 1):
             if stance[s] and kin.phase[k, s] >= 0:
-                rob.offset[s] = self._sole_centre(d, s) - kin.footholds[s][kin.phase[k, s]]
-        idx = np.minimum(np.arange(k, k + max(int(self.config.preview * rob.ref.fps), 1)), t - 1)
-        ph = kin.phase[idx]
-        if (ph == ph[0]).all() and (ph[0] >= 0).all() and all(stance):
+                rob.offset[s] = self._sole_centre(s) - kin.footholds[s][kin.phase[k, s]]
+        n = max(int(self.config.preview * rob.ref.fps), 1)
+        if kin.steady[k] and stance[0] and stance[1]:
             # Both feet stay on their current footholds over the window (standing, arm motions,
             # squats): the CoP is their centre and the bounded DCM sits on it.
-            centre = np.tile(0.5 * (self._sole_centre(d, 0) + self._sole_centre(d, 1)), (idx.size, 1))
+            centre = np.broadcast_to(0.5 * (self._sole_centre(0) + self._sole_centre(1)), (n, 2))
             return centre, centre, centre
+        idx = np.minimum(np.arange(k, k + n), t - 1)
         yaw = 2.0 * np.arctan2(rob.ref.base_quat[k, 3], rob.ref.base_quat[k, 0])
         cfg = self.config
-
-        def dcm_of(offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            cop = wbc_dcm.planned_cop(ph, kin.footholds, offset, kin.upcoming[k], yaw,
-                                      1.0 - cfg.offset_decay, 1.0 - cfg.offset_decay_lateral,
-                                      kin.com[idx, :2])
-            now = [self._sole_centre(d, s) for s in (0, 1) if stance[s]]
-            if now:
-                cop[0] = np.mean(now, axis=0)
-            return cop, wbc_dcm.preview_dcm(cop, omega, rob.ref.fps)
-
-        cop, dcm = dcm_of(rob.offset)
         swing = [s for s in (0, 1) if not stance[s] and stance[1 - s]]
-        if not (cfg.step_from_nominal and swing):
-            return cop, dcm, dcm
-        # The footstep correction compares the predicted DCM with the plan in which the swing
-        # foot lands uncorrected: measured against the corrected plan, whose DCM moves with the
-        # correction, the step would absorb only part of the error.
-        nominal = rob.offset.copy()
-        for s in swing:
-            nominal[s] = (1.0 - cfg.offset_decay) * rob.offset[1 - s]
-        return cop, dcm, dcm_of(nominal)[1]
+        offsets = [rob.offset]
+        if cfg.step_from_nominal and swing:
+            # The footstep correction compares the predicted DCM with the plan in which the swing
+            # foot lands uncorrected: measured against the corrected plan, whose DCM moves with
+            # the correction, the step would absorb only part of the error.
+            nominal = rob.offset.copy()
+            for s in swing:
+                nominal[s] = (1.0 - cfg.offset_decay) * rob.offset[1 - s]
+            offsets.append(nominal)
+        cop = wbc_dcm.planned_cop(kin.phase[idx], kin.footholds, np.stack(offsets), kin.upcoming[k],
+                                  yaw, 1.0 - cfg.offset_decay, 1.0 - cfg.offset_decay_lateral,
+                                  kin.com[idx, :2])
+        if stance[0] or stance[1]:
+            cop[:, 0] = (self._world[:, 8, :2].mean(axis=0) if stance[0] and stance[1]
+                         else self._sole_centre(0 if stance[0] else 1))
+        dcm = wbc_dcm.preview_dcm(cop, omega, rob.ref.fps)
+        return cop[0], dcm[0], dcm[-1]
 
     def _planned_swing(self, rob: _Robot, d: mujoco.MjData, s: int, k: int, stance: list[bool],
                        xi: np.ndarray, omega: float, rot_pelvis: np.ndarray,
@@ -913,7 +961,7 @@ class WBCPolicy(Policy):
         if not stance[o]:
             return p_des
         td = int(kin.touchdown[k, s])
-        pivot = self._sole_centre(d, o)
+        pivot = self._sole_centre(o)
         t_rem = min(td - k, cfg.max_step_time * rob.ref.fps) / rob.ref.fps
         xi_td = wbc_dcm.predicted_dcm(xi, pivot, omega, t_rem)
         xi_plan = plan[2][min(td - k, len(plan[2]) - 1)]
@@ -964,20 +1012,14 @@ class WBCPolicy(Policy):
             self._edge_cache[nc] = np.kron(np.eye(nc), self._edges)
         return self._edge_cache[nc]
 
-    def _touching(self, d: mujoco.MjData) -> list[bool]:
-        g1 = self.g1
+    def _touching(self, d: mujoco.MjData, world: np.ndarray) -> list[bool]:
+        """Per foot: a collision geom of it touches the floor, or its lowest sole corner (of
+        ``world`` (2, 9, 3), this tick's foot points) is within ``touch_margin`` of it."""
         touch = [False, False]
         if d.ncon:
-            # Vectorised over the contact list (the per-contact Python loop cost ~0.3 ms a tick).
+            # One table lookup over the contact list: bit 1 a left-foot/floor pair, bit 2 right.
             pairs = d.contact.geom[:d.ncon]
-            other = np.where(pairs[:, 0] == g1.floor_geom_id, pairs[:, 1],
-                             np.where(pairs[:, 1] == g1.floor_geom_id, pairs[:, 0], -1))
-            sides = self._geom_side[other[other >= 0]]
-            touch = [bool((sides == 0).any()), bool((sides == 1).any())]
-        for s in (0, 1):
-            if not touch[s]:
-                body = g1.foot_ids[s]
-                rot = d.xmat[body].reshape(3, 3)
-                z = (d.xpos[body] + self._corners[s] @ rot.T)[:, 2]
-                touch[s] = bool(z.min() < self.config.touch_margin)
-        return touch
+            bits = int(np.bitwise_or.reduce(self._floor_pair_bits[pairs[:, 0], pairs[:, 1]]))
+            touch = [bool(bits & 1), bool(bits & 2)]
+        low = world[:, :4, 2].min(axis=1) < self.config.touch_margin
+        return [touch[0] or bool(low[0]), touch[1] or bool(low[1])]

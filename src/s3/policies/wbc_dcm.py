@@ -65,25 +65,28 @@ def predicted_dcm(xi: np.ndarray, pivot: np.ndarray, omega: float, seconds: floa
 
 
 def preview_dcm(cop: np.ndarray, omega: float, fps: float) -> np.ndarray:
-    """(H, 2) m, the DCM over a preview window of planned CoPs ``cop`` (H, 2) m (one per frame,
-    held over it; the window ends standing on its last CoP), ``omega`` 1/s constant over it."""
+    """(..., H, 2) m, the DCM over a preview window of planned CoPs ``cop`` (..., H, 2) m (one
+    per frame, held over it; the window ends standing on its last CoP), ``omega`` 1/s constant
+    over it."""
     decay = float(np.exp(-omega / fps))
-    rev = cop[::-1]
+    rev = cop[..., ::-1, :]
     # xi_j = (1 - a) p_j + a xi_{j+1}: a first-order filter run backwards from xi_H = p_H.
-    return lfilter([1.0 - decay], [1.0, -decay], rev, axis=0, zi=decay * rev[:1])[0][::-1]
+    return lfilter([1.0 - decay], [1.0, -decay], rev, axis=-2,
+                   zi=decay * rev[..., :1, :])[0][..., ::-1, :]
 
 
 def planned_cop(phase: np.ndarray, footholds: list[np.ndarray], offset: np.ndarray,
                 upcoming: np.ndarray, yaw: float, keep_forward: float, keep_lateral: float,
                 com_xy: np.ndarray) -> np.ndarray:
-    """(H, 2) m, the CoP planned over a window of H frames: the centre of the stance feet's
-    footholds, each moved by its foot's offset, the CoM's ground projection in flight.
+    """(K, H, 2) m, the CoP planned over a window of H frames for each of K offsets: the centre
+    of the stance feet's footholds, each moved by its foot's offset, the CoM's ground projection
+    in flight.
 
     Args:
         phase: (H, 2) int, contact phase of each foot per window frame (-1 in swing).
         footholds: per foot (P_s, 2) m, the reference's footholds.
-        offset: (2, 2) m, per foot its offset from the reference's foothold (a stance foot's
-            actual one, a swing foot's planned correction).
+        offset: (K, 2, 2) m, per plan and foot its offset from the reference's foothold (a
+            stance foot's actual one, a swing foot's planned correction).
         upcoming: (2,) int, the phase each foot is in or lands in next, now.
         yaw: rad, the reference's heading now; keep_forward, keep_lateral: fraction of an offset
             (along / across the heading) kept per later phase: the plan leads back onto the
@@ -92,12 +95,13 @@ def planned_cop(phase: np.ndarray, footholds: list[np.ndarray], offset: np.ndarr
     """
     fwd = np.array([np.cos(yaw), np.sin(yaw)])
     lat = np.array([-fwd[1], fwd[0]])
-    total = np.zeros((phase.shape[0], 2))
-    for s in (0, 1):
-        later = np.maximum(phase[:, s] - upcoming[s], 0)[:, None]
-        off = offset[s]
-        pos = (footholds[s][np.clip(phase[:, s], 0, len(footholds[s]) - 1)]
-               + (off @ fwd) * keep_forward ** later * fwd + (off @ lat) * keep_lateral ** later * lat)
-        total += (phase[:, s, None] >= 0) * pos
-    count = (phase >= 0).sum(axis=1)[:, None]
-    return np.where(count > 0, total / np.maximum(count, 1), com_xy + offset.mean(axis=0))
+    on = phase >= 0                                                        # (H, 2)
+    later = np.maximum(phase - upcoming, 0)                                # (H, 2)
+    base = np.stack([footholds[s][np.clip(phase[:, s], 0, len(footholds[s]) - 1)]
+                     for s in (0, 1)], axis=1)                             # (H, 2 feet, 2)
+    along = (offset @ fwd)[:, None, :] * keep_forward ** later              # (K, H, 2 feet)
+    across = (offset @ lat)[:, None, :] * keep_lateral ** later
+    pos = base + along[..., None] * fwd + across[..., None] * lat          # (K, H, 2 feet, 2)
+    total = (pos * on[..., None]).sum(axis=2)
+    count = on.sum(axis=1)[:, None]
+    return np.where(count > 0, total / np.maximum(count, 1), com_xy + offset.mean(axis=1)[:, None, :])
