@@ -107,7 +107,14 @@ def main(argv: list[str] | None = None) -> int:
         table = write_csv(rows, out / "samples.csv")
         failed = sum(1 for r in rows if r.error)
         print(f"./s3 eval: {len(rows)} rows ({failed} failed) in {table}", flush=True)
-        print(f"./s3 eval: {write_report(rows, out)}", flush=True)
+        try:
+            print(f"./s3 eval: {write_report(rows, out)}", flush=True)
+        except Exception as exc:  # noqa: BLE001 - the table is written; say so beside the failure
+            import traceback
+            traceback.print_exc()
+            print(f"./s3 eval: the report failed ({exc!r}); the per-sample table is {table} "
+                  "(rerun: cached samples are not recomputed)", file=sys.stderr)
+            return 1
     except S3Error as exc:
         print(f"./s3 eval: {exc}", file=sys.stderr)
         return 1
