@@ -188,7 +188,7 @@ def test_the_report_files(tmp_path):
 
 
 def test_without_a_cache_the_semantic_arm_is_skipped_and_says_why(tmp_path):
-    assert not semantic_distances(table(), None).available
+    assert not semantic_distances(table(), {}, "no cache").available
     text = write_report(table(), tmp_path, None).read_text()
     assert "Skipped: no per-sample cache was given" in text
     assert "semantic-aware best-of-N" not in text.split("## Semantic")[0]
@@ -208,10 +208,13 @@ def test_executed_distance_after_root_alignment():
     t = np.arange(110) / 50.0
     exe = motion(np.maximum(t - 1.0, 0.0)) + np.array([1.0, 0.0, 0.0])
     assert executed_distance(gen, 20.0, exe, 50.0, clip_start=1.0) == pytest.approx(0.0, abs=1e-9)
-    # Every non-root joint 5 cm off along z: 21 of 22 joints, mean 0.05 * 21 / 22.
-    off = exe.copy()
-    off[:, 1:, 2] += 0.05
-    assert executed_distance(gen, 20.0, off, 50.0, clip_start=1.0) == pytest.approx(0.05 * 21 / 22)
+    # The G1's size does not count: the same motion at 0.78 of the size is at distance 0.
+    assert executed_distance(gen, 20.0, 0.78 * exe, 50.0, clip_start=1.0) == pytest.approx(
+        0.0, abs=1e-9)
+    # Mirrored left-right (bone lengths kept): each joint 2 |y| off its pelvis-relative place.
+    mirrored = exe * np.array([1.0, -1.0, 1.0])
+    by_hand = np.mean(2 * np.abs(gen[:, :, 1] - gen[:, :1, 1]))
+    assert executed_distance(gen, 20.0, mirrored, 50.0, clip_start=1.0) == pytest.approx(by_hand)
     # A rollout that stopped before the clip began covers nothing.
     assert math.isnan(executed_distance(gen, 20.0, exe[:10], 50.0, clip_start=1.0))
     with pytest.raises(ValueError, match="expected"):

@@ -11,11 +11,18 @@ from __future__ import annotations
 
 import numpy as np
 
+from s3 import humanml3d as hm
+
 
 def root_aligned(joints: np.ndarray) -> np.ndarray:
     """(T, 22, 3) m with each frame's pelvis (joint 0) moved to the origin."""
     j = np.asarray(joints, dtype=np.float64)
     return j - j[:, :1, :]
+
+
+def skeleton_size(joints: np.ndarray) -> float:
+    """m, mean bone length of (T, 22, 3) joints over frames and bones."""
+    return float(hm.bone_lengths(joints)[:, 1:].mean())
 
 
 def resample(joints: np.ndarray, fps: float, times: np.ndarray) -> np.ndarray:
@@ -33,7 +40,9 @@ def executed_distance(joints_generated: np.ndarray, generated_fps: float,
                       clip_start: float = 0.0) -> float:
     """m, mean per-joint position error between the executed and the generated motion after
     aligning the root (every frame's pelvis at the origin, world axes kept: a robot facing
-    elsewhere than the generated motion is farther).
+    elsewhere than the generated motion is farther) and the size (the executed joints scaled by
+    the ratio of the two skeletons' mean bone lengths over the compared frames: the G1 is about 0.78 of a HumanML3D
+    subject, and its projected bones are rigid, so the factor is the robot's, not the pose's).
 
     joints_generated: (T, 22, 3) m Z-up at ``generated_fps``; joints_executed: (T', 22, 3) m,
     the same joints of the rollout at ``executed_fps``, whose frame at ``clip_start`` s is the
@@ -52,6 +61,8 @@ def executed_distance(joints_generated: np.ndarray, generated_fps: float,
     covered = times <= (exe.shape[0] - 1) / executed_fps + 1e-9
     if exe.shape[0] == 0 or not covered.any():
         return float("nan")
-    executed = root_aligned(resample(exe, executed_fps, times[covered]))
-    generated = root_aligned(gen[covered])
-    return float(np.linalg.norm(executed - generated, axis=2).mean())
+    executed = resample(exe, executed_fps, times[covered])
+    generated = gen[covered]
+    scale = skeleton_size(generated) / skeleton_size(executed)
+    return float(np.linalg.norm(scale * root_aligned(executed) - root_aligned(generated),
+                                axis=2).mean())

@@ -22,7 +22,9 @@ from s3_eval.arms import (ARM_TITLES, ARMS, UNION, ArmSummary, Prompt, PromptCho
                           retargeter_order, summarize)
 from s3_eval.curves import best_of_n_curve
 from s3_eval.fall_prediction import fall_aurocs
-from s3_eval.semantic import SemanticDistances, semantic_distances
+from s3_eval.executed import projection_available
+from s3_eval.semantic import (SemanticDistances, load_cache, load_g1, semantic_distances,
+                             stage_scores_markdown)
 from s3_eval.table import SOURCES, SampleRow, write_csv
 
 REPORT_NAME = "report.md"
@@ -84,13 +86,15 @@ def evaluate_source(source: str, prompts: Sequence[Prompt], retargeters: Sequenc
 
 
 def write_report(rows: list[SampleRow], out_dir: Path, cache_dir: Path | None = None, *,
-                 semantic: SemanticDistances | None = None) -> Path:
+                 semantic: SemanticDistances | None = None,
+                 evaluator_files: Path | None = None) -> Path:
     """Write ``report.md``, its figures and ``samples.csv`` (and ``samples.parquet`` when
     pyarrow is installed) to ``out_dir``; the path of ``report.md``.
 
     ``cache_dir`` holds the run's per-sample cache, from which the semantic arm's distances
-    are computed (:func:`s3_eval.semantic.semantic_distances`); ``semantic`` gives them
-    directly instead. ValueError for an empty table.
+    (:func:`s3_eval.semantic.semantic_distances`) and the evaluator's stage scores are
+    computed, with the evaluator files ``evaluator_files`` (default ``$S3_T2M_EVALUATOR``);
+    ``semantic`` gives the distances directly instead. ValueError for an empty table.
     """
     if not rows:
         raise ValueError("the sample table is empty: nothing to report")
@@ -98,8 +102,10 @@ def write_report(rows: list[SampleRow], out_dir: Path, cache_dir: Path | None = 
     out_dir.mkdir(parents=True, exist_ok=True)
     write_csv(rows, out_dir / SAMPLES_NAME)
     parquet = _write_parquet(rows, out_dir / "samples.parquet")
+    samples, why_no_samples = load_cache(cache_dir)
+    g1 = load_g1() if samples and not projection_available() else None
     if semantic is None:
-        semantic = semantic_distances(rows, cache_dir)
+        semantic = semantic_distances(rows, samples, why_no_samples, evaluator_files, g1)
     retargeters = retargeter_order(rows)
     prompts = group_prompts(rows)
     sources = [s for s in SOURCES if any(p.source == s for p in prompts)]
@@ -115,6 +121,14 @@ def write_report(rows: list[SampleRow], out_dir: Path, cache_dir: Path | None = 
     lines += _union_section(evals, retargeters)
     lines += _low_pelvis_section(evals)
     lines += _semantic_section(evals, semantic)
+    lines += _section("Semantic fidelity (HumanML3D text-motion evaluator)",
+                      "One clip per prompt (the physics choice of the pool "
+                      "shown in the figures unless named otherwise), R-precision and matching "
+                      "score against its caption.")
+    for ev in evals:
+        lines += [f"**{ev.source}**", "",
+                  stage_scores_markdown(ev.choices[primary_pool(ev)], samples, why_no_samples,
+                                        evaluator_files, g1)]
     lines += _excluded_section(evals)
     path = out_dir / REPORT_NAME
     path.write_text("\n".join(lines) + "\n")
