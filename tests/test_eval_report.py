@@ -219,3 +219,67 @@ def test_executed_distance_after_root_alignment():
     assert math.isnan(executed_distance(gen, 20.0, exe[:10], 50.0, clip_start=1.0))
     with pytest.raises(ValueError, match="expected"):
         executed_distance(gen[:, :21], 20.0, exe, 50.0)
+
+
+# -- the semantic arm from a per-sample cache ---------------------------------------------------
+
+def _stance_qpos(g1, frames: int, elbow: float = 0.0) -> np.ndarray:
+    from s3 import g1_spec
+    q = np.zeros((frames, 36))
+    q[:, 2] = g1.nominal_pelvis_height
+    q[:, 3] = 1.0
+    q[:, 7:] = g1_spec.DEFAULT_STANCE
+    for side in ("left", "right"):
+        q[:, 7 + g1_spec.JOINT_NAMES.index(f"{side}_elbow_joint")] += elbow
+    return q
+
+
+def _cached_prompt(g1, tmp_path):
+    """Prompt 2 of the table: its direction samples 0 and 1 stood at the stance and with
+    bent elbows; the generated motion is the bent-elbow one (sample 1's executed clip)."""
+    from s3.g1_joints22 import qpos_to_joints22
+    from s3_eval.executed import clip_frames
+    from s3_eval.table import CachedSample, save_sample
+    rows = {(r.prompt_id, r.sample, r.retargeter): r for r in table()}
+    span = clip_frames(20, 50.0)
+    total = span.stop + 101
+    bent = _stance_qpos(g1, total, elbow=-0.8)
+    generated = qpos_to_joints22(g1, bent[span], 50.0)
+    assert generated.shape == (20, 22, 3)
+    for s, elbow in ((0, 0.0), (1, -0.8)):
+        save_sample(tmp_path, CachedSample(rows[(2, s, "direction")], generated,
+                                           _stance_qpos(g1, total), _stance_qpos(g1, total, elbow),
+                                           50.0))
+    return tmp_path
+
+
+def test_the_fallback_distance_prefers_the_executed_clip_that_did_what_was_generated(g1,
+                                                                                      tmp_path):
+    from s3_eval.semantic import load_cache
+    samples, why = load_cache(_cached_prompt(g1, tmp_path))
+    assert why == "" and len(samples) == 2
+    sem = semantic_distances(table(), samples, files=tmp_path / "no_evaluator", g1=g1)
+    assert sem.available and sem.kind == "fidelity" and sem.unit == "m"
+    assert "files absent" in sem.evaluator_skipped
+    d0, d1 = sem.distances[("generated", 2, 0, "direction")], sem.distances[("generated", 2, 1,
+                                                                               "direction")]
+    assert d1 == pytest.approx(0.0, abs=1e-9) and d0 > 0.01  # two wrists of 22 joints moved
+    # Sample 1 (e 0.101) is within 0.02 rad of sample 0 (e 0.100): the semantic arm takes it.
+    ev = evaluate_source("generated", [p for p in group_prompts(table())
+                                       if p.source == "generated"], R, sem)
+    p2 = next(c for c in ev.choices["direction"] if c.prompt.prompt_id == 2)
+    assert (p2.chosen["physics"].candidate_index, p2.chosen["semantic"].candidate_index) == (0, 1)
+
+
+def test_with_evaluator_files_the_distance_is_the_matching_distance(g1, tmp_path):
+    from s3.t2m_random_files import write_random_evaluator_files
+    from s3_eval.semantic import load_cache
+    files = write_random_evaluator_files(tmp_path / "t2m", seed=0)
+    samples, _ = load_cache(_cached_prompt(g1, tmp_path / "cache"))
+    sem = semantic_distances(table(), samples, files=files, g1=g1)
+    assert sem.kind == "matching" and len(sem.distances) == 2
+    assert all(math.isfinite(d) and d > 0 for d in sem.distances.values())
+    out = write_report(table(), tmp_path / "report", tmp_path / "cache", evaluator_files=files)
+    text = out.read_text()
+    assert "matching distance between the caption and the executed clip" in text
+    assert "| executed | 1 |" in text  # one prompt has a cached physics choice
