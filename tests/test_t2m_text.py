@@ -108,6 +108,10 @@ def test_glove_files_that_are_not_plain_data_are_refused(tmp_path, words):
      "the/DET person/NOUN raise/VERB both/DET arm/NOUN over/ADP the/DET head/NOUN"),
     ("someone is walking in a circle", "someone/PRON is/AUX walk/VERB in/ADP a/DET circle/NOUN"),
     ("a person turns counter-clockwise", "a/DET person/NOUN turn/VERB counterclockwise/ADV"),
+    ("a person steps to the right side",
+     "a/DET person/NOUN step/VERB to/ADP the/DET right/ADJ side/NOUN"),
+    ("someone bends over to pick up a ball",
+     "someone/PRON bend/VERB over/ADP to/OTHER pick/VERB up/ADP a/DET ball/NOUN"),
 ])
 def test_fallback_tagger_on_typical_captions(words, caption, tokens):
     assert tag_caption(caption, words) == parse_tokens(tokens)
@@ -117,6 +121,7 @@ def test_lemmas_follow_the_pipeline_rules(words):
     assert lemmatize("stepped", "VERB") == "step"
     assert lemmatize("running", "VERB") == "run"
     assert lemmatize("feet", "NOUN") == "foot"
+    assert lemmatize("toes", "NOUN") == "toe" and lemmatize("reaches", "VERB") == "reach"
     assert lemmatize("left", "VERB") == "left"               # the pipeline's exception
     assert lemmatize("walks", "ADJ") == "walks"              # only NOUN and VERB change
     # With a vocabulary, the first candidate it holds: "kicks" -> "kick".

@@ -19,7 +19,12 @@ adjectives, a short list of motion verbs plus the VIP action list, and word orde
 determiner, adjective or preposition is a noun; the first open word after a subject is a verb).
 Lemmas come from suffix stripping checked against the vocabulary. It is not spaCy: scores of
 free captions use it and are therefore not exactly the official evaluator's (the VIP override,
-which covers the words that matter most for motion, is exact either way).
+which covers the words that matter most for motion, is exact either way). Measured on 50
+motion captions of S3's own against spaCy 3.8's ``en_core_web_sm`` (run outside S3): 359 of
+373 tokens reach the encoder identically (same vocabulary word, same one-hot), 38 of 50
+captions entirely; 7 of the 14 differences are possessives ("his", "their"), DET here as spaCy
+2's tag map gives them, PRON in spaCy 3 (which version tagged HumanML3D is not recorded), and 3
+are spaCy's own mistakes ("waves" as a noun in "raises the right arm and waves").
 """
 
 from __future__ import annotations
@@ -164,7 +169,7 @@ _CLOSED_CLASS: dict[str, frozenset[str]] = {
         "left", "right", "other", "several", "few", "many", "much", "more", "most", "same",
         "big", "small", "large", "little", "long", "short", "high", "low", "wide", "open",
         "full", "half", "whole", "quick", "slow", "fast", "first", "second", "third", "last",
-        "next", "single", "straight", "circular", "upper", "lower", "front", "side",
+        "next", "single", "straight", "circular", "upper", "lower",
         "tall", "deep", "heavy", "light", "imaginary", "different")),
 }
 # Only "one" can be a pronoun or a number; spaCy tags "one" in "one hand" as NUM.
@@ -222,8 +227,8 @@ def lemma_candidates(word: str, pos: str) -> list[str]:
         out += [stem, stem + "e"]
     if word.endswith("ies") and len(word) > 4:
         out.append(word[:-3] + "y")
-    if word.endswith("es") and len(word) > 3:
-        out.append(word[:-2])                     # reaches -> reach
+    if word.endswith(("ses", "xes", "zes", "ches", "shes")) and len(word) > 4:
+        out.append(word[:-2])                     # reaches -> reach (toes -> toe below)
     if word.endswith("s") and not word.endswith("ss") and len(word) > 2:
         out.append(word[:-1])
     out.append(word)
@@ -269,9 +274,11 @@ def tag_caption(caption: str, vocabulary: Container[str] | None = None) -> tuple
         elif word in ("left", "right") and prev in ("DET", "ADJ") and nxt \
                 and _closed_class(nxt) is None:
             tags.append("ADJ")                    # "his left arm"
-        elif word in ("up", "down", "out", "off", "over", "around", "back") \
-                and (not nxt or _closed_class(nxt) not in ("DET", None)):
-            tags.append("ADV" if word in ("back", "around") else "ADP")
+        elif word in ("up", "down", "out", "off", "over"):
+            tags.append("ADP")                    # particles: spaCy's ADP ("sits down")
+        elif word == "to":                        # "to the left": ADP; "to pick": PART
+            tags.append("OTHER" if nxt and _closed_class(nxt) is None and _looks_like_verb(nxt)
+                        else "ADP")
         elif closed is not None:
             tags.append(closed)
         elif word.endswith("ly") and len(word) > 4:
