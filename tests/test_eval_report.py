@@ -283,3 +283,10 @@ def test_with_evaluator_files_the_distance_is_the_matching_distance(g1, tmp_path
     text = out.read_text()
     assert "matching distance between the caption and the executed clip" in text
     assert "| executed | 1 |" in text  # one prompt has a cached physics choice
+
+
+def test_one_retargeter_has_no_union_pool(tmp_path):
+    rows = [r for r in table() if r.retargeter == "direction"]
+    text = write_report(rows, tmp_path, None).read_text()
+    assert "| union |" not in text and "any retargeter (union)" not in text
+    assert "| generated | direction | physics best-of-N (S3, paper criterion) | 0.500 [" in text
