@@ -213,6 +213,16 @@ def qpos_of(base_pos: np.ndarray, base_quat: np.ndarray, joint_pos: np.ndarray) 
     return np.concatenate([base_pos, base_quat, joint_pos], axis=1)
 
 
+def as_sent(ref: RobotReference) -> RobotReference:
+    """``ref`` as a RobotReference message carries it to a verifier (float32 arrays, s3_msgs):
+    in-process rollouts then equal the graph's, and ``--graph`` gives the same rows."""
+    def f32(a: np.ndarray) -> np.ndarray:
+        return np.asarray(a, dtype=np.float32).astype(np.float64)
+    return replace(ref, joint_pos=f32(ref.joint_pos), joint_vel=f32(ref.joint_vel),
+                   base_pos=f32(ref.base_pos), base_quat=f32(ref.base_quat),
+                   fps=float(np.float32(ref.fps)))
+
+
 @dataclass
 class Pending:
     """A (sample, retargeter) waiting for its rollout."""
@@ -257,12 +267,14 @@ def run_unit(stages: Stages, unit: Unit, rollouts: RolloutFn = local_rollouts
                 continue
             feats = risk_features(clip.joints, ref).as_array()
             row.update(dict(zip(RISK_FIELDS, (float(v) for v in feats))))
-            pending.append(Pending(row, clip, ref))
+            pending.append(Pending(row, clip, as_sent(ref)))
     todo = [q for q in pending if q.reference is not None]
     results: list = []
     if todo:
         try:
             results = rollouts(stages, [q.reference for q in todo])
+        except S3Error:
+            raise  # the run cannot go on (policy unavailable, no graph): say why, stop
         except Exception as exc:  # noqa: BLE001 - a policy failure fails the unit's rows, not the run
             for q in todo:
                 q.row["error"] = f"rollout failed: {exc!r}"
