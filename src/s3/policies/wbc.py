@@ -102,6 +102,9 @@ from s3.policies.wbc_contacts import (ContactScheduleConfig, contact_phases, con
 _LEGS = np.arange(0, 12)
 _UPPER = np.arange(12, 29)
 _INF = 1e20
+# The QP's contact points of a sole (``_sole_corners``: x0y0, x0y1, x1y0, x1y1 in the foot frame),
+# listed counter-clockwise seen from above.
+_SOLE_CCW = (0, 2, 3, 1)
 
 
 @dataclass
@@ -360,17 +363,34 @@ def _hull(pts: np.ndarray) -> np.ndarray:
     return np.array(half(p) + half(p[::-1]))
 
 
-def _into_hull(x: np.ndarray, pts: np.ndarray, margin: float) -> np.ndarray:
+def _ccw_polygon(pts: np.ndarray, order: tuple[int, ...] | None) -> np.ndarray | None:
+    """``pts`` (n, 2) in the order ``order`` when that is a strictly convex counter-clockwise
+    polygon, else None."""
+    if order is None or len(order) != len(pts):
+        return None
+    h = pts[list(order)]
+    e = np.roll(h, -1, axis=0) - h
+    turn = e[:, 0] * np.roll(e[:, 1], -1) - e[:, 1] * np.roll(e[:, 0], -1)
+    return h if (turn > 1e-12).all() else None
+
+
+def _into_hull(x: np.ndarray, pts: np.ndarray, margin: float,
+               order: tuple[int, ...] | None = None) -> np.ndarray:
     """``x`` moved to the nearest point of the convex hull of ``pts`` shrunk by ``margin``
-    (vertices pulled that far towards the centroid), unchanged when it lies inside."""
-    h = _hull(pts)
+    (vertices pulled that far towards the centroid), unchanged when it lies inside. ``order``:
+    the indices that list ``pts`` counter-clockwise around their hull when the caller knows them
+    (a sole's corners; checked, the hull is computed when they are not)."""
+    h = _ccw_polygon(pts, order)
+    if h is None:
+        h = _hull(pts)
     if len(h) < 3:
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         return np.clip(x, lo, hi)
-    c = h.mean(axis=0)
-    r = h - c
-    n = np.linalg.norm(r, axis=1, keepdims=True)
-    h = c + r * np.maximum(n - margin, 0.0) / np.maximum(n, 1e-9)
+    if margin > 0.0:
+        c = h.mean(axis=0)
+        r = h - c
+        n = np.linalg.norm(r, axis=1, keepdims=True)
+        h = c + r * np.maximum(n - margin, 0.0) / np.maximum(n, 1e-9)
     e = np.roll(h, -1, axis=0) - h
     cross = e[:, 0] * (x[1] - h[:, 1]) - e[:, 1] * (x[0] - h[:, 0])
     if np.all(cross >= 0.0):
@@ -513,8 +533,6 @@ class WBCPolicy(Policy):
         com = np.zeros((t, 3))
         foot_pos = np.zeros((t, 2, 3))
         foot_rot = np.zeros((t, 2, 3, 3))
-        sole_min = np.zeros((t, 2))
-        corners_xy = np.zeros((t, 2, 2))
         base_rot = np.zeros((t, 9))
         for k in range(t):
             mujoco.mju_quat2Mat(base_rot[k], ref.base_quat[k])
@@ -524,14 +542,12 @@ class WBCPolicy(Policy):
             mujoco.mj_kinematics(m, d)
             mujoco.mj_comPos(m, d)
             com[k] = d.subtree_com[g1.pelvis_id]
-            for s in (0, 1):
-                b = g1.foot_ids[s]
-                rot = d.xmat[b].reshape(3, 3)
-                foot_pos[k, s] = d.xpos[b]
-                foot_rot[k, s] = rot
-                pts = d.xpos[b] + self._corners[s] @ rot.T
-                sole_min[k, s] = pts[:, 2].min()
-                corners_xy[k, s] = pts[:, :2].mean(axis=0)
+            foot_pos[k] = d.xpos[self._foot_ids]
+            foot_rot[k] = d.xmat[self._foot_ids].reshape(2, 3, 3)
+        # Sole corners of both feet at every frame, (T, 2, 4, 3) world.
+        pts = foot_pos[:, :, None, :] + self._foot_pts[:, :4] @ foot_rot.transpose(0, 1, 3, 2)
+        sole_min = pts[..., 2].min(axis=2)
+        corners_xy = pts[..., :2].mean(axis=2)
         # The reference lives in S3's world, whose floor is the scene's plane: a minimum over
         # the whole timeline let one sunk frame (a blend, a kneel) lift every other frame's
         # feet off the "ground", so frame 0 of a standing start had no stance foot.
@@ -542,10 +558,9 @@ class WBCPolicy(Policy):
             contact = contact_schedule(sole_min, foot_vel, ref.fps, cfg.schedule)
         else:
             contact = (sole_min - ground < cfg.contact_height) & (speed < cfg.contact_speed)
-        mid = np.zeros((t, 2))
-        for k in range(t):
-            c = contact[k]
-            mid[k] = corners_xy[k][c].mean(axis=0) if c.any() else corners_xy[k].mean(axis=0)
+        n_on = contact.sum(axis=1)[:, None]
+        mid = np.where(n_on > 0, (corners_xy * contact[..., None]).sum(axis=1) / np.maximum(n_on, 1),
+                       corners_xy.mean(axis=1))
         # CoM anchor: the support centre previewed ``com_lookahead`` s ahead and smoothed over
         # ``com_smoothing`` s, so the weight shifts onto the next stance foot before the other
         # one lifts off and reaches that foot's centre during single support.
@@ -751,13 +766,16 @@ class WBCPolicy(Policy):
         com_des = kin.com[k].copy()
         com_des[2] -= kin.floor[k] if cfg.planner else kin.ground
         if support:
-            pts3 = np.concatenate(support)
+            pts3 = world[:, 4:8].reshape(8, 3) if len(support) == 2 else support[0]
             pts = pts3[:, :2]
+            # The support's world box (xy) and its lowest point (z).
+            lo3, hi3 = pts3.min(axis=0), pts3.max(axis=0)
+            box_lo, box_hi = lo3[:2], hi3[:2]
             if cfg.planner:
                 com_des[:2] = plan[1][0]
                 if len(pts) > 4:   # double support: the DCM leads the support by at most this
-                    lo, hi = pts.min(axis=0), pts.max(axis=0)
-                    com_des[:2] = np.clip(com_des[:2], lo - cfg.dcm_lead_double, hi + cfg.dcm_lead_double)
+                    com_des[:2] = np.minimum(np.maximum(com_des[:2], box_lo - cfg.dcm_lead_double),
+                                             box_hi + cfg.dcm_lead_double)
             elif cfg.com_from_feet:
                 # The previewed weight shares applied to the actual sole centres.
                 centres = world[:, 8, :2]
@@ -767,7 +785,7 @@ class WBCPolicy(Policy):
             else:
                 com_des[:2] = kin.anchor[k] + base_shift
             if not cfg.planner:   # (the planner's DCM target leads the support when walking)
-                lo, hi = pts.min(axis=0) + cfg.com_margin, pts.max(axis=0) - cfg.com_margin
+                lo, hi = box_lo + cfg.com_margin, box_hi - cfg.com_margin
                 com_des[:2] = np.clip(com_des[:2], np.minimum(lo, hi), np.maximum(lo, hi))
         else:
             com_des[:2] = kin.com[k, :2] + base_shift
@@ -775,7 +793,7 @@ class WBCPolicy(Policy):
         if support and cfg.dcm_gain > 0.0:
             # Horizontal: divergent-component-of-motion control (LIPM). xi = c + v / omega; the
             # CoP that drives xi to its target, clamped into the support box, sets c_ddot.
-            omega = np.sqrt(9.81 / max(com[2] - float(pts3[:, 2].min()), 0.3))
+            omega = np.sqrt(9.81 / max(com[2] - float(lo3[2]), 0.3))
             xi = com[:2] + vcom[:2] / omega
             cop = xi + cfg.dcm_gain * (xi - com_des[:2])
             if cfg.planner:
@@ -784,10 +802,10 @@ class WBCPolicy(Policy):
                 cop -= kin.anchor_vel[k] / omega
             if cfg.cop_hull_single and len(pts) <= 4:
                 # Single support: the CoP region is the (yawed) sole itself, not its world box.
-                cop = _into_hull(cop, pts, cfg.cop_hull_margin)
+                cop = _into_hull(cop, pts, cfg.cop_hull_margin, _SOLE_CCW)
             else:
-                lo, hi = pts.min(axis=0) + cfg.cop_margin, pts.max(axis=0) - cfg.cop_margin
-                cop = np.clip(cop, np.minimum(lo, hi), np.maximum(lo, hi))
+                lo, hi = box_lo + cfg.cop_margin, box_hi - cfg.cop_margin
+                cop = np.minimum(np.maximum(cop, np.minimum(lo, hi)), np.maximum(lo, hi))
             acc_com[:2] = omega ** 2 * (com[:2] - cop)
         J[r:r + 3] = jcom
         a[r:r + 3] = acc_com

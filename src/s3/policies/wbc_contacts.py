@@ -44,22 +44,25 @@ def local_ground(sole_min: np.ndarray, fps: float, window: float) -> np.ndarray:
     frame."""
     low = sole_min.min(axis=1)
     half = max(int(round(window * fps)), 0)
-    t = low.size
-    return np.array([low[max(k - half, 0):k + half + 1].min() for k in range(t)]) if t else low
+    if low.size == 0:
+        return low
+    # The window is cut at the clip's ends: padding with the end values leaves each minimum.
+    padded = np.concatenate([np.full(half, low[0]), low, np.full(half, low[-1])])
+    return np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1).min(axis=1)
 
 
 def _merge_short(flags: np.ndarray, value: bool, min_len: int) -> np.ndarray:
     """``flags`` (T,) with interior runs of ``value`` shorter than ``min_len`` frames flipped."""
     out = flags.copy()
     t = flags.size
-    k = 0
-    while k < t:
-        j = k
-        while j < t and flags[j] == flags[k]:
-            j += 1
+    if t == 0:
+        return out
+    # Runs of equal flags: [begin, end) and their value.
+    begin = np.flatnonzero(np.concatenate([[True], flags[1:] != flags[:-1]]))
+    end = np.concatenate([begin[1:], [t]])
+    for k, j in zip(begin, end):
         if flags[k] == value and j - k < min_len and k > 0 and j < t:
             out[k:j] = not value
-        k = j
     return out
 
 
@@ -92,11 +95,9 @@ def next_touchdown(contact: np.ndarray) -> np.ndarray:
     t = contact.shape[0]
     out = np.full(contact.shape, t, dtype=np.int64)
     for s in range(contact.shape[1]):
-        nxt = t
-        for k in range(t - 1, -1, -1):
-            if contact[k, s]:
-                nxt = k
-            out[k, s] = nxt
+        on = np.flatnonzero(contact[:, s])
+        # The first contact frame at or after each frame (T past the last one).
+        out[:, s] = np.append(on, t)[np.searchsorted(on, np.arange(t))]
     return out
 
 
