@@ -152,11 +152,15 @@ def key_of(row: SampleRow) -> CacheKey:
 class CachedSample:
     """A sample's row and arrays.
 
-    joints_generated: (T, 22, 3) m Z-up, the generator's output (HumanML3D joint order).
-    qpos_reference: (T, 36) free joint (xyz m, quaternion wxyz) + 29 joints rad, MuJoCo order:
-        the retargeted reference as rolled out, blends included.
-    qpos_rollout: (T', 36) the simulated achieved trajectory, same layout.
-    fps: frames per second of all three.
+    joints_generated: (T, 22, 3) m Z-up, the generator's output (HumanML3D joint order) at
+        the generator's rate, ``s3.humanml3d.FPS`` (20 fps); for a real motion, the span of it
+        its caption describes.
+    qpos_reference: (T_ref, 36) free joint (xyz m, quaternion wxyz) + 29 joints rad, MuJoCo
+        order: the retargeted reference as rolled out, stance blends included (held on its
+        final stance to T' frames when the policy's clock lagged).
+    qpos_rollout: (T', 36) the simulated achieved trajectory, same layout; frame k is judged
+        against qpos_reference frame k (T' < T_ref: the robot fell and the rollout stopped).
+    fps: frames per second of qpos_reference and qpos_rollout (the robot rate, 50).
     Arrays are empty (0 frames) where the stage that makes them failed.
     """
 
