@@ -522,3 +522,64 @@ def test_traffic_before_its_request_is_kept(graph):
     g.request("early", 1)
     end = g.wait_terminal("early", timeout=DEADLINE - 0.5)
     assert end.state == RequestStatus.DONE and g.wait_selection("early").num_missing == 0
+
+
+# --- the operator's forced choice (option choose) --------------------------------------------
+
+def request_choosing(g, rid, choose, n=1):
+    from s3_msgs.msg import Option
+    g.request_pub.publish(PromptRequest(request_id=rid, text="a person waves", num_candidates=n,
+                                        execute=True, options=[Option(key="choose", value=choose)]))
+
+
+def test_a_forced_choice_executes_that_candidate_not_the_criterions(graph):
+    g = graph
+    g.set_bridge(BridgeState.ARMED)
+    request_choosing(g, "force", "0:direction")
+    g.publish_candidate("force", 0, "direction", n=1, gate=1, e=0.3)  # CAUTION: not the best
+    g.publish_candidate("force", 0, "position", n=1, gate=0, e=0.1)
+    wait_for(g.node, lambda: [c for c in g.clips if c.request_id == "force"], 10)
+    clip = [c for c in g.clips if c.request_id == "force"][0]
+    assert (clip.candidate_index, clip.retargeter) == (0, "direction")
+    s = g.wait_selection("force")
+    assert s.has_choice and (s.chosen_index, s.chosen_retargeter) == (0, "direction")
+    assert "operator's choice 0:direction" in s.reason
+    assert "chose candidate 0 / position" in s.reason
+    play(g, "force")
+    assert g.wait_terminal("force").state == RequestStatus.DONE
+    from s3.session_log import read_session
+    logged = [c for c in read_session(g.tmp) if c.request_id == "force"][0]
+    assert logged.executed and logged.outcome.key == (0, "direction")
+    assert logged.selection_summary["operator_choice"] is True
+
+
+@pytest.mark.parametrize("rid, choose, words", [
+    ("force_rej", "0:direction", ["REJECT under the criterion 'paper'", "pelvis below 0.25 m"]),
+    ("force_unknown", "4:position", ["no such outcome in this request", "candidates 0"]),
+])
+def test_a_forced_reject_or_unknown_choice_fails_and_the_robot_gets_nothing(graph, rid, choose,
+                                                                            words):
+    g = graph
+    g.set_bridge(BridgeState.ARMED)
+    request_choosing(g, rid, choose)
+    g.publish_candidate(rid, 0, "direction", n=1, gate=2, e=0.3)
+    g.publish_candidate(rid, 0, "position", n=1, gate=0, e=0.1)
+    end = g.wait_terminal(rid)
+    assert end.state == RequestStatus.FAILED and end.node == "selector"
+    for w in words + ["nothing executed"]:
+        assert w in end.message
+    assert not g.wait_selection(rid).has_choice
+    g.settle(0.5)
+    assert not [c for c in g.clips if c.request_id == rid]
+
+
+def test_a_malformed_choice_fails_at_once(graph):
+    g = graph
+    g.set_bridge(BridgeState.ARMED)
+    request_choosing(g, "force_bad", "five:position")
+    end = g.wait_terminal("force_bad", timeout=DEADLINE - 0.5)
+    assert end.state == RequestStatus.FAILED and "malformed choose option" in end.message
+    g.publish_candidate("force_bad", 0, "position", n=1, r=1)  # late traffic is ignored
+    g.settle(0.5)
+    assert not [c for c in g.clips if c.request_id == "force_bad"]
+    assert g.selection("force_bad") is None

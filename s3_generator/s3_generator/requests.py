@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from s3.bounds import text_problem
+from s3.selection import CHOOSE_OPTION
 
 from s3_generator.backends import BACKENDS
 from s3_generator.backends.base import GenerationError
@@ -81,8 +82,9 @@ def _check_seeds(seed: int, n: int) -> None:
                               f"seed + {n - 1} must stay within the int64 range {low} .. {high}")
 
 
-REQUEST_OPTIONS = ("generator", "duration_s")
-"""Keys a PromptRequest's options may carry."""
+REQUEST_OPTIONS = ("generator", "duration_s", CHOOSE_OPTION)
+"""Keys a PromptRequest's options may carry (``choose`` is the selector's: the operator's
+forced choice, checked there)."""
 DURATION_BACKENDS = ("momask",)
 """Backends that take a requested duration (the others decide it from the prompt or file)."""
 MAX_DURATION_S = 9.8

@@ -22,6 +22,12 @@ on the bridge's DONE, FAILED with the bridge's reason. A DISARMED or DAMPING bri
 within ``bridge_timeout_s``, fails the request with that reason. No choice (all REJECT):
 nothing is executed, FAILED with the best candidate's failure reason.
 
+The option ``choose`` (``<candidate_index>:<retargeter>[:<reference_hash>]``, the operator's
+choice, ``s3.selection.forced_choice``) executes exactly that candidate instead of the
+criterion's when it arrived, is not REJECT under ``criterion`` and (with a hash) is that
+reference; otherwise the request FAILS with the problem named and nothing is streamed (a
+malformed value fails it at once). The Selection's reason says it was the operator's choice.
+
 Cancel (the action's) works in every state: before a clip was sent the request ends CANCELLED
 at once (later outcomes are ignored); a clip that was sent is cancelled at the bridge
 (``/s3/bridge/cancel_clip``, retried until it answers) and the request ends CANCELLED when the
@@ -75,7 +81,8 @@ from s3_msgs.srv import CancelClip, GetRequestStatus
 from s3.errors import S3Error
 from s3.outcome import Outcome
 from s3.robot_reference import RobotReference, reference_hash
-from s3.selection import RiskNormalizer, SelectionResult, rank_function, select
+from s3.selection import (CHOOSE_OPTION, Choice, RiskNormalizer, SelectionResult,
+                          forced_choice, parse_choice, rank_function, select)
 from s3.stance_blend import BLEND_IN_SECONDS, BLEND_OUT_SECONDS
 
 from s3_ros.convert import (clip_stream_to_message, outcome_from_message,
@@ -127,6 +134,7 @@ class Request:
     cancel_call_pending: bool = False
     cancel_last_try: float = -1e9
     generated: bool = False                    # the generator reported its last candidate
+    choice: Choice | None = None               # the operator's forced choice (option choose)
     referenced: set[tuple[int, str]] = field(default_factory=set)
 
     def arrived(self) -> int:
@@ -262,6 +270,14 @@ class SelectorNode(Node):
                       retargeter_order=order)
         self.requests[rid] = req
         self.ended.pop(rid, None)
+        if CHOOSE_OPTION in options:
+            try:
+                req.choice = parse_choice(options[CHOOSE_OPTION])
+            except ValueError as exc:
+                self.orphans.pop(rid, None)
+                self.orphan_time.pop(rid, None)
+                self.end(req, RequestStatus.FAILED, f"{exc}; nothing executed")
+                return
         for handler, item in self.orphans.pop(rid, []):
             handler(item)
         self.orphan_time.pop(rid, None)
@@ -401,6 +417,8 @@ class SelectorNode(Node):
             self.get_logger().error(f"{req.request_id}: selection failed: {exc}")
             self.end(req, RequestStatus.FAILED, f"selection failed: {exc}")
             return
+        if req.choice is not None:
+            result = forced_choice(result, req.choice)
         req.selection = result
         req.selection_msg = selection_to_message(result)
         req.selection_msg.header.stamp = self.get_clock().now().to_msg()

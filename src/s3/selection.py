@@ -22,8 +22,9 @@ whose rollout failed (``error``) count as REJECT and are never chosen.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -138,6 +139,8 @@ class SelectionResult:
     first_sample: Outcome | None = None
     kinematic_best: Outcome | None = None
     oracle_any_pass: bool = False
+    operator_choice: bool = False
+    """True: ``chosen`` (or its absence) is the operator's forced choice, not the criterion's."""
 
     @property
     def has_choice(self) -> bool:
@@ -154,7 +157,8 @@ class SelectionResult:
                 "num_expected": self.num_expected, "num_missing": self.num_missing,
                 "first_sample": key(self.first_sample),
                 "kinematic_best": key(self.kinematic_best),
-                "oracle_any_pass": self.oracle_any_pass}
+                "oracle_any_pass": self.oracle_any_pass,
+                "operator_choice": self.operator_choice}
 
 
 def _order_key(retargeters: Sequence[str]) -> Callable[[Outcome], tuple]:
@@ -279,3 +283,80 @@ def semantic_select(outcomes: Sequence[Outcome], match_distance: Mapping[tuple[i
 
     # ``near`` is in rank order, so min() keeps the best-tracked of equal distances.
     return min(near, key=distance)
+
+
+CHOOSE_OPTION = "choose"
+"""The request option (``s3_msgs/Option`` key) that forces the executed candidate; its value is
+``<candidate_index>:<retargeter>`` or ``<candidate_index>:<retargeter>:<reference_hash>`` (the
+hash pins the very reference the operator looked at; see :func:`parse_choice`)."""
+_CHOICE = re.compile(r"^(\d{1,6}):([A-Za-z0-9_.-]{1,64})(?::([0-9a-f]{8,128}))?$")
+
+
+@dataclass(frozen=True)
+class Choice:
+    """An operator's forced choice: ``reference_hash`` '' accepts any reference of the key."""
+
+    candidate_index: int
+    retargeter: str
+    reference_hash: str = ""
+
+    def text(self) -> str:
+        return f"{self.candidate_index}:{self.retargeter}" + (
+            f":{self.reference_hash}" if self.reference_hash else "")
+
+
+def parse_choice(value: str) -> Choice:
+    """The :class:`Choice` of a ``choose`` option value; ValueError naming the problem.
+
+    >>> parse_choice("3:position_matching")
+    Choice(candidate_index=3, retargeter='position_matching', reference_hash='')
+    """
+    m = _CHOICE.match(value.strip()) if isinstance(value, str) else None
+    if m is None:
+        raise ValueError(f"malformed {CHOOSE_OPTION} option {str(value)[:80]!r}: expected "
+                         "<candidate_index>:<retargeter>[:<reference_hash>], e.g. "
+                         "3:position_matching")
+    return Choice(int(m.group(1)), m.group(2), m.group(3) or "")
+
+
+def _retargeter_named(name: str, known: Sequence[str]) -> str | None:
+    """``name`` if known, else the one known retargeter it starts (``position`` for
+    ``position_matching``), else None."""
+    if name in known:
+        return name
+    starting = [k for k in known if k.startswith(name)]
+    return starting[0] if len(starting) == 1 else None
+
+
+def forced_choice(result: SelectionResult, choice: Choice) -> SelectionResult:
+    """``result`` with the operator's ``choice`` in place of the criterion's: chosen when that
+    outcome is in the pool, its reference is the pinned one and it is not REJECT under the
+    result's criterion (failed rollouts are REJECT); otherwise nothing is chosen and ``reason``
+    names the problem. The other arms and the table stay as the criterion computed them."""
+    rank = rank_function(result.criterion)
+    known = sorted({o.retargeter for o in result.outcomes})
+    own = (f"the criterion '{result.criterion}' chose "
+           + (_describe(result.chosen) if result.chosen is not None else "none"))
+    retargeter = _retargeter_named(choice.retargeter, known)
+    found = None if retargeter is None else next(
+        (o for o in result.outcomes if o.key == (choice.candidate_index, retargeter)), None)
+    asked = f"operator's choice {choice.candidate_index}:{choice.retargeter}"
+    if found is None:
+        indices = sorted({o.candidate_index for o in result.outcomes})
+        problem = (f"{asked}: no such outcome in this request (candidates "
+                   f"{', '.join(map(str, indices)) or 'none'}; retargeters "
+                   f"{', '.join(known) or 'none'})")
+    elif choice.reference_hash and found.reference_hash != choice.reference_hash:
+        problem = (f"{asked}: its reference is not the one chosen (reference_hash "
+                   f"{found.reference_hash[:12] or 'none'} here, {choice.reference_hash[:12]} "
+                   "asked)")
+    elif found.error or rank(found)[0] >= criteria.REJECT:
+        why = found.failure_reason or f"rejected by criterion '{result.criterion}'"
+        problem = (f"{asked}: {_describe(found)} is REJECT under the criterion "
+                   f"'{result.criterion}' ({why})")
+    else:
+        return replace(result, chosen=found, operator_choice=True,
+                       reason=(f"{asked}: {_describe(found)}, {found.gate_name}, e = "
+                               f"{found.tracking_error:.3f} rad; {own}"))
+    return replace(result, chosen=None, operator_choice=True,
+                   reason=f"{problem}; nothing executed ({own})")
