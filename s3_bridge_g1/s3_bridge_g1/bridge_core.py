@@ -35,7 +35,7 @@ from typing import Callable
 
 import numpy as np
 
-from s3 import criteria, g1_spec
+from s3 import criteria, g1_spec, motor_health
 from s3.g1_model import G1Model
 from s3.lowlevel import BaseState, LowLevelState, MotorCommands
 from s3.policies.base import Policy
@@ -206,6 +206,14 @@ class BridgeCore:
 
     def lowstate_age(self, now: float) -> float:
         return -1.0 if self.t_lowstate is None else now - self.t_lowstate
+
+    def motor_health(self) -> tuple[float, float]:
+        """(hottest motor [deg C], supply voltage [V]) of the last LowState, NaN each where it
+        does not report them (``s3.motor_health``) or none came yet."""
+        if self.lowstate is None:
+            return float("nan"), float("nan")
+        return (motor_health.max_motor_temperature(self.lowstate.motor_temperature),
+                motor_health.supply_voltage(self.lowstate.motor_voltage))
 
     def _log(self, level: str, message: str) -> None:
         self.notices.append(Notice("log", self._with_note(message), level=level))

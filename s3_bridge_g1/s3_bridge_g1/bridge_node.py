@@ -409,6 +409,7 @@ class BridgeNode(LifecycleNode):
         if core is None:
             msg.state, msg.reason, msg.lowstate_age = BridgeState.DISARMED, \
                 self.unconfigured_reason, -1.0
+            msg.max_motor_temperature = msg.supply_voltage = float("nan")
         else:
             msg.state = _STATE_CODE[core.state]
             msg.reason = core.sm.reason[:500] if self.active else \
@@ -416,6 +417,7 @@ class BridgeNode(LifecycleNode):
             msg.estop_latched = core.sm.latched
             msg.request_id = core.request_id
             msg.lowstate_age = float(core.lowstate_age(time.monotonic()))
+            msg.max_motor_temperature, msg.supply_voltage = core.motor_health()
             msg.commands_sent = core.commands_sent
             msg.clips_refused = core.clips_refused
         self.state_pub.publish(msg)

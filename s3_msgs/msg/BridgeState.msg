@@ -16,5 +16,7 @@ string robot               # "sim" or "real"
 string policy              # the policy the bridge runs
 string request_id          # the clip streaming now ('' if none)
 float32 lowstate_age       # [s] since the last LowState (-1: none yet)
+float32 max_motor_temperature  # [deg C] hottest body-motor sensor in the last LowState; NaN: not reported
+float32 supply_voltage     # [V] the body motors' supply (median of their readings); NaN: not reported
 uint64 commands_sent
 uint32 clips_refused

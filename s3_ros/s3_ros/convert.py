@@ -262,7 +262,8 @@ def lowstate_to_arrays(msg: LowState) -> tuple[np.ndarray, np.ndarray]:
 
 
 def lowstate_to_state(msg: LowState) -> LowLevelState:
-    """The arrays of a LowState (``pelvis_position`` NaN: a robot does not measure it)."""
+    """The arrays of a LowState (``pelvis_position`` NaN: a robot does not measure it), with
+    the motors' temperatures and voltages as reported."""
     body = msg.motor_state[: g1_spec.NUM_JOINTS]
     imu = msg.imu_state
     return LowLevelState(
@@ -272,7 +273,9 @@ def lowstate_to_state(msg: LowState) -> LowLevelState:
         gyroscope=np.asarray(imu.gyroscope, dtype=np.float64),
         accelerometer=np.asarray(imu.accelerometer, dtype=np.float64),
         rpy=np.asarray(imu.rpy, dtype=np.float64), tick=int(msg.tick),
-        pelvis_position=np.full(3, np.nan))
+        pelvis_position=np.full(3, np.nan),
+        motor_temperature=np.array([m.temperature for m in body], dtype=np.float64),
+        motor_voltage=np.array([m.vol for m in body], dtype=np.float64))
 
 
 # --- selections (appended by the selector) --------------------------------------------------

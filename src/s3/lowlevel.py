@@ -27,7 +27,10 @@ class LowLevelState:
     """What LowState reports: joints (29,) rad, rad/s, rad/s^2, N m; pelvis IMU.
 
     ``quaternion`` (4,) w, x, y, z of the pelvis in the world; ``gyroscope`` (3,) rad/s and
-    ``accelerometer`` (3,) m/s^2 in the pelvis IMU frame; ``rpy`` (3,) rad; ``tick`` ms.
+    ``accelerometer`` (3,) m/s^2 in the pelvis IMU frame; ``rpy`` (3,) rad; ``tick`` ms;
+    ``motor_temperature`` (29, 2) deg C (two sensors per motor) and ``motor_voltage`` (29,) V as
+    the motors report them (NaN by default: a simulator that models neither; ``s3.motor_health``
+    reads them).
     """
 
     q: np.ndarray
@@ -40,6 +43,9 @@ class LowLevelState:
     rpy: np.ndarray
     tick: int
     pelvis_position: np.ndarray
+    motor_temperature: np.ndarray = field(
+        default_factory=lambda: np.full((g1_spec.NUM_JOINTS, 2), np.nan))
+    motor_voltage: np.ndarray = field(default_factory=lambda: np.full(g1_spec.NUM_JOINTS, np.nan))
 
 
 @dataclass
