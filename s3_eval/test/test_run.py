@@ -93,3 +93,21 @@ def test_an_output_folder_of_another_generator_is_refused(one_worker):
     out, _ = one_worker
     with pytest.raises(S3Error, match="holds a run with generator 'procedural'"):
         run(PROMPTS, dataclasses.replace(CONFIG, generator="momask"), out, workers=1)
+
+
+def test_a_real_motion_is_cut_to_its_captions_span():
+    from s3.humanml3d import MotionClip
+    from s3_eval.run import real_clip
+    joints = np.zeros((60, 22, 3))
+    joints[:, :, 0] = np.arange(60)[:, None] * 0.01        # walks along +X
+    joints[:, 1, 1], joints[:, 2, 1] = 0.1, -0.1            # hips: left +Y (facing +X)
+    joints[:, 16, 1], joints[:, 17, 1] = 0.2, -0.2          # shoulders
+    joints[:, :, 2] = np.linspace(0.0, 1.0, 22)[None, :]
+    clip = MotionClip(joints=joints)
+    whole = real_clip(clip, labelled(0, "a person walks"))
+    assert whole.joints.shape[0] == 60
+    span = real_clip(clip, labelled(0, "a person walks", start_s=1.0, end_s=2.0))
+    assert span.joints.shape[0] == 21                        # frames 20..40 at 20 fps
+    np.testing.assert_allclose(span.joints[:, 0, 0], np.arange(21) * 0.01, atol=1e-12)
+    with pytest.raises(S3Error, match="holds no motion"):
+        real_clip(clip, labelled(0, "a person walks", start_s=5.0, end_s=9.0))
