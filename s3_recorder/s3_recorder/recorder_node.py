@@ -138,6 +138,9 @@ class RecorderNode(Node):
         except ValueError as exc:
             raise S3Error(str(exc)) from None
         self.writer = BagWriter(Path(output), rotation=rotation, compression=compression)
+        if str(self.writer.folder) != output:  # the folder chosen, for whoever asks (the console)
+            self.set_parameters([rclpy.parameter.Parameter(
+                "output", rclpy.parameter.Parameter.Type.STRING, str(self.writer.folder))])
         self.read_msg = share_dir_reader(get_package_share_directory)
         self.recorded: dict[str, _Recorded] = {}
         self.refused: set[str] = set()

@@ -124,19 +124,24 @@ def _fmt(value: float, digits: int = 3) -> str:
     return "n/a" if not math.isfinite(value) else f"{value:.{digits}f}"
 
 
+CLIP_COLUMNS = ("request", "prompt", "candidate", "state", "frames", "sim e (rad)",
+                "executed e (rad)", "sim max tilt (deg)", "executed max tilt (deg)")
+"""The per-clip table's columns (the Markdown report's and the operator console's)."""
+
+
+def clip_cells(c: ExecutedClip) -> list[str]:
+    """One clip's row of the per-clip table, in ``CLIP_COLUMNS`` order."""
+    frames = f"{c.alignment.frames_found}/{c.alignment.num_frames}" if c.alignment else "-"
+    return [c.request_id, c.prompt, f"{c.candidate_index} ({c.retargeter})", c.state, frames,
+            _fmt(c.sim_tracking_error), _fmt(c.exec_tracking_error),
+            _fmt(math.degrees(c.sim_max_tilt), 1), _fmt(math.degrees(c.exec_max_tilt), 1)]
+
+
 def clip_table(result: Replay) -> list[str]:
     """The per-clip table as Markdown rows."""
-    rows = ["| request | prompt | candidate | state | frames | sim e (rad) | executed e (rad) "
-            "| sim max tilt (deg) | executed max tilt (deg) |",
-            "|---|---|---|---|---|---|---|---|---|"]
+    rows = ["| " + " | ".join(CLIP_COLUMNS) + " |", "|" + "---|" * len(CLIP_COLUMNS)]
     for c in result.clips:
-        frames = (f"{c.alignment.frames_found}/{c.alignment.num_frames}" if c.alignment
-                  else "-")
-        rows.append(
-            f"| {c.request_id} | {c.prompt.replace('|', '/')} | {c.candidate_index} "
-            f"({c.retargeter}) | {c.state} | {frames} | {_fmt(c.sim_tracking_error)} | "
-            f"{_fmt(c.exec_tracking_error)} | {_fmt(math.degrees(c.sim_max_tilt), 1)} | "
-            f"{_fmt(math.degrees(c.exec_max_tilt), 1)} |")
+        rows.append("| " + " | ".join(cell.replace("|", "/") for cell in clip_cells(c)) + " |")
     return rows
 
 
