@@ -18,11 +18,13 @@ Sources: ``generated`` (the generator backend, seeds ``base_seed + i`` for sampl
 generator node numbers a request's candidates) and, with ``motions``, ``real``: the prompt's
 captured motion (``Prompt.motion``: a HumanML3D id or file stem in the folder) through the
 ``file`` backend, trimmed to the caption's span, as the control. A recording is one motion,
-so a real prompt has one sample (sample 0, seed 0).
+so a real prompt has one sample (sample 0), whose seed names the motion (``motion_seed``: two
+motions with one caption, common in HumanML3D, are two cache keys).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import multiprocessing
 import os
@@ -114,6 +116,11 @@ def motion_file(folder: str | Path, name: str) -> str:
     return ""
 
 
+def motion_seed(name: str) -> int:
+    """The seed field of a real motion's row: a stable number of its name (>= 0, int64)."""
+    return int(hashlib.sha256(name.encode()).hexdigest()[:15], 16)
+
+
 def plan_units(prompts: Sequence[Prompt], config: RunConfig) -> list[Unit]:
     """The generated unit of every prompt, then the real unit of every prompt with a motion."""
     seeds = tuple(config.base_seed + i for i in range(config.n))
@@ -122,7 +129,7 @@ def plan_units(prompts: Sequence[Prompt], config: RunConfig) -> list[Unit]:
         for p in prompts:
             path = motion_file(config.motions, p.motion)
             if path:
-                units.append(Unit(p, "real", (0,), motion_file=path))
+                units.append(Unit(p, "real", (motion_seed(p.motion),), motion_file=path))
     return units
 
 
@@ -352,7 +359,12 @@ def run(prompts: Sequence[Prompt], config: RunConfig, out_dir: str | Path, worke
     cache_dir = out_dir / "cache"
     write_manifest(out_dir, config)
     units = plan_units(prompts, config)
-    todo = [u for u in units if not is_cached(u, config, cache_dir)]
+    todo, planned = [], set()
+    for unit in units:  # prompts sharing a caption share its generated samples
+        keys = tuple(unit_keys(unit, config))
+        if keys not in planned and not is_cached(unit, config, cache_dir):
+            todo.append(unit)
+        planned.add(keys)
     from tqdm import tqdm
     bar = tqdm(total=sum(len(u.seeds) for u in todo) * len(config.retargeters),
                unit="rollout", desc="s3 eval", disable=not progress or not todo, smoothing=0.05)

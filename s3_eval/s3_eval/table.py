@@ -30,6 +30,9 @@ class SampleRow:
 
     error: "" when generation, retargeting and rollout all ran, else why one failed (the
         verdict fields are then NaN / False / "").
+    source: "generated" | "real" (``SOURCES``). seed: the generator seed of the sample; of a
+        real motion, a number of its name (``s3_eval.run.motion_seed``), which tells apart two
+        motions with one caption.
     gate, gate_strict: "PASS" | "CAUTION" | "REJECT" (``s3.criteria.GATE_NAMES``).
     e: rad, the verdict's mean joint tracking error. min_pelvis_height: m; max_tilt: rad;
         base_error_max: m (``s3.criteria.Verdict``).

@@ -8,7 +8,7 @@ import pytest
 
 from s3.errors import S3Error
 from s3_eval.captions import labelled
-from s3_eval.run import RunConfig, run
+from s3_eval.run import RunConfig, motion_seed, run
 from s3_eval.table import (CachedSample, key_of, load_cached, save_sample, write_csv,
                            cache_path)
 
@@ -65,14 +65,20 @@ def test_the_real_motion_control_goes_through_the_file_backend(one_worker, tmp_p
     motions = tmp_path / "motions"
     motions.mkdir()
     np.save(motions / "wave01.npy", joints[..., [1, 2, 0]])  # Z-up -> HumanML3D Y-up
+    np.save(motions / "wave02.npy", joints[::-1][..., [1, 2, 0]])  # another motion, same caption
     prompts = [labelled(0, "a person waves with the right hand", motion="wave01"),
-               labelled(1, "a person jumps up", motion="absent")]
+               labelled(1, "a person jumps up", motion="absent"),
+               labelled(2, "a person waves with the right hand", motion="wave02")]
     config = dataclasses.replace(CONFIG, n=1, retargeters=("direction",), motions=str(motions))
     got = run(prompts, config, tmp_path / "out", workers=1, progress=False)
     real = [r for r in got if r.source == "real"]
-    assert [(r.prompt_id, r.sample, r.seed) for r in real] == [(0, 0, 0)]
+    assert [(r.prompt_id, r.sample, r.seed) for r in real] == [
+        (0, 0, motion_seed("wave01")), (2, 0, motion_seed("wave02"))]
     assert real[0].error == "" and real[0].gate == rows[0].gate
     assert real[0].e == pytest.approx(rows[0].e, abs=1e-6)  # the same motion, the same verdict
+    assert real[1].error == "" and real[1].e != real[0].e    # its own motion, not the first's
+    generated = [r for r in got if r.source == "generated"]
+    assert generated[0] == dataclasses.replace(generated[2], prompt_id=0)  # one caption, one sample
 
 
 @pytest.mark.parametrize("change, message", [
