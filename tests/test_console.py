@@ -54,10 +54,10 @@ def test_options_parse_and_refuse_malformed_lines():
 
 # --- the queue -------------------------------------------------------------------------------
 
-def _outcome(i, retargeter="direction_matching", gate=criteria.PASS, error=""):
+def _outcome(i, retargeter="direction_matching", gate=criteria.PASS, error="", **kw):
     return Outcome(request_id="r", candidate_index=i, retargeter=retargeter, gate=gate,
                    upright=True, tracked=gate == criteria.PASS, tracking_error=0.1 * (i + 1),
-                   error=error)
+                   error=error, **kw)
 
 
 def test_queue_follows_a_request_to_its_table():
@@ -95,6 +95,42 @@ def test_execute_once_and_never_a_stale_or_unfinished_request():
     assert [r["request_id"] for r in q.snapshot()["requests"]] == [run.request_id, view.request_id]
 
 
+def test_the_operator_may_execute_another_non_reject_row_once():
+    q = ConsoleQueue()
+    view = q.submit("a person waves", 2, 5, "generator=procedural")
+    rows = [_outcome(0), _outcome(1, reference_hash="0123abcd"),
+            _outcome(1, "position_matching", gate=criteria.REJECT),
+            _outcome(0, "position_matching", error="boom")]
+    q.on_result(view.request_id, DONE, "ok", rows, (0, "direction_matching"), "")
+    for key, words in (([1, "position_matching"], "is REJECT"),
+                       ([0, "position_matching"], "is REJECT"),
+                       ([4, "direction_matching"], "has no candidate 4"),
+                       (["1", "direction_matching"], r"is \[candidate index, retargeter\]"),
+                       ([1], r"is \[candidate index, retargeter\]")):
+        with pytest.raises(ConsoleInputError, match=words):
+            q.execution_of(view.request_id, key)
+    run = q.execution_of(view.request_id, [1, "direction_matching"])
+    assert run.execute and run.seed == 5 and run.operator_choice == (1, "direction_matching")
+    assert run.options == {"generator": "procedural", "choose": "1:direction_matching:0123abcd"}
+    with pytest.raises(ConsoleInputError, match="executed already"):
+        q.execution_of(view.request_id, [0, "direction_matching"])
+    q.on_result(run.request_id, DONE, "executed", rows, (1, "direction_matching"), "operator's")
+    snap = q.snapshot()["requests"][0]
+    assert snap["operator_choice"] == [1, "direction_matching"]
+    log = [json.loads(line) for line in q.log_text().splitlines()]
+    assert log[-2]["event"] == "sent" and log[-2]["operator_choice"] == [1, "direction_matching"]
+    assert log[-1]["event"] == "executed" and log[-1]["operator_choice"] is True
+    assert log[-1]["chosen"] == [1, "direction_matching"]
+
+
+def test_the_selectors_own_row_executes_without_a_forced_choice():
+    q = ConsoleQueue()
+    view = q.submit("a person waves", 1)
+    q.on_result(view.request_id, DONE, "ok", [_outcome(0)], (0, "direction_matching"), "")
+    run = q.execution_of(view.request_id, [0, "direction_matching"])
+    assert run.operator_choice is None and "choose" not in run.options
+
+
 def test_a_failed_request_has_no_choice_to_execute():
     q = ConsoleQueue()
     view = q.submit("a person waves", 1)
@@ -120,6 +156,17 @@ def test_bridge_shows_its_lowstate_age_and_how_old_its_message_is():
     assert bridge["bridge_message_age"] == pytest.approx(0.5)
 
 
+def test_bridge_health_is_null_when_not_reported():
+    q = ConsoleQueue()
+    bridge = q.snapshot()["bridge"]
+    assert bridge["max_motor_temperature"] is None and bridge["supply_voltage"] is None
+    q.on_bridge(max_motor_temperature=float("nan"), supply_voltage=float("nan"))
+    assert json.loads(json.dumps(q.snapshot()))["bridge"]["supply_voltage"] is None
+    q.on_bridge(max_motor_temperature=61.25, supply_voltage=50.4321)
+    bridge = q.snapshot()["bridge"]
+    assert bridge["max_motor_temperature"] == 61.2 and bridge["supply_voltage"] == 50.43
+
+
 # --- access ----------------------------------------------------------------------------------
 
 def test_token_rule():
@@ -131,6 +178,10 @@ def test_token_rule():
     assert wide.allows(f"/?token={wide.token}") and not wide.allows("/")
     assert not wide.allows("/?token=" + wide.token[:-1]) and not wide.allows("/ws?token=")
     assert token_of("/log?a=1&token=abc") == "abc"
+    assert wide.allows("/view", f"a=1; s3_console_token={wide.token}")
+    assert not wide.allows("/view", "s3_console_token=x") and not wide.allows("/view", "bad\x00")
+    assert wide.set_cookie()["Set-Cookie"].startswith("s3_console_token=")
+    assert Access("127.0.0.1").set_cookie() == {}
     assert Access("127.0.0.1", "given").needs_token  # a token given is asked for on loopback too
 
 
@@ -152,6 +203,9 @@ class FakeBackend:
 
     def session_info(self):
         return {"mcap": "/tmp/rec"}
+
+    def view_port(self):
+        return getattr(self, "viser_port", None)
 
 
 @pytest.fixture
@@ -239,6 +293,83 @@ def test_commands_over_the_websocket(served):
     assert reply["type"] == "error" and "unknown command" in reply["message"]
     status, body = _get(f"http://127.0.0.1:{port}/log")
     assert status == 200 and json.loads(body.splitlines()[0])["text"] == "a person waves"
+
+
+@pytest.fixture
+def fake_viser():
+    """A stand-in for viser on loopback: its page at / and a websocket that echoes frames
+    prefixed with the subprotocol it was opened with; yields its port."""
+    from websockets.asyncio.server import serve
+    from websockets.datastructures import Headers
+    from websockets.http11 import Response
+
+    def page(connection, request):
+        if request.headers.get("Upgrade", "").lower() == "websocket":
+            return None
+        body = f"<title>Viser</title> asked {request.path}".encode()
+        return Response(200, "OK", Headers({"Content-Type": "text/html",
+                                            "Content-Length": str(len(body))}), body)
+
+    async def echo(ws):
+        async for frame in ws:
+            await ws.send(f"{ws.subprotocol}:{frame}")
+
+    loop = asyncio.new_event_loop()
+    box, started = {}, threading.Event()
+
+    async def main():
+        box["stop"] = asyncio.Event()
+        async with serve(echo, "127.0.0.1", 0, process_request=page,
+                         select_subprotocol=lambda c, offered: offered[0] if offered else None
+                         ) as server:
+            box["port"] = next(iter(server.sockets)).getsockname()[1]
+            started.set()
+            await box["stop"].wait()
+
+    thread = threading.Thread(target=loop.run_until_complete, args=(main(),), daemon=True)
+    thread.start()
+    assert started.wait(10)
+    yield box["port"]
+    loop.call_soon_threadsafe(box["stop"].set)
+    thread.join(10)
+
+
+async def _view_echo(url, **kw):
+    async with connect(url, subprotocols=["viser-v1.1.1"], **kw) as ws:
+        await ws.send("camera")
+        return await ws.recv()
+
+
+def test_the_3d_view_is_relayed_behind_the_token(served, fake_viser):
+    backend, access, port = served("0.0.0.0")
+    backend.viser_port = fake_viser
+    base, token = f"127.0.0.1:{port}", access.token
+    for path in ("/view/", "/view", "/view/assets/x.js", f"/view/?token={token[:-1]}"):
+        status, body = _get(f"http://{base}{path}")
+        assert status == 403 and "token" in body, path
+    with pytest.raises(InvalidStatus, match="403"):
+        asyncio.run(_view_echo(f"ws://{base}/view"))
+    with pytest.raises(InvalidStatus, match="403"):
+        asyncio.run(_view_echo(f"ws://{base}/view", additional_headers={
+            "Cookie": "s3_console_token=wrong"}))
+    # With the token: viser's files (the token is not passed on) and its websocket, which the
+    # viser client opens on /view without a query: the cookie the page set carries the token.
+    status, body = _get(f"http://{base}/view/?token={token}&x=1")
+    assert status == 200 and body == "<title>Viser</title> asked /?x=1"
+    with urllib.request.urlopen(f"http://{base}/?token={token}", timeout=10) as r:
+        cookie = r.headers["Set-Cookie"]
+    assert cookie.startswith(f"s3_console_token={token};") and "HttpOnly" in cookie
+    reply = asyncio.run(_view_echo(f"ws://{base}/view", additional_headers={
+        "Cookie": cookie.split(";")[0]}))
+    assert reply == "viser-v1.1.1:camera"
+    assert asyncio.run(_view_echo(f"ws://{base}/view?token={token}")) == "viser-v1.1.1:camera"
+    assert backend.sent == [] and backend.estops == 0
+
+
+def test_no_3d_view_is_a_clear_404(served):
+    backend, _, port = served("127.0.0.1")
+    status, body = _get(f"http://127.0.0.1:{port}/view/")
+    assert status == 404 and "no 3D view" in body
 
 
 def test_view_command_checks_its_arguments(served):

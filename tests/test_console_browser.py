@@ -4,7 +4,11 @@ elastic band is kept so the test is about the console, not about balance).
 
 Bad input from the page shows its error and sends nothing to the graph; a prompt fills the
 candidate table; arm (with its confirmation), execute once (a second click is refused), and the
-space bar's e-stop latches the bridge in DAMPING. Screenshots go to out/console_browser/.
+space bar's e-stop latches the bridge in DAMPING. The operator executes another non-REJECT row
+than the selector's choice and exactly that candidate reaches the bridge; the replay report of
+the executed clip appears on the page; the robot panel says the sim reports no motor
+temperature or voltage. The console is bound beyond loopback: without its token nothing is
+served, the 3D view included; with it the page and the relayed 3D view work. Screenshots go to out/console_browser/.
 """
 
 import io
@@ -29,6 +33,7 @@ if CHROMIUM is None:
                 allow_module_level=True)
 
 SHOTS = ROOT / "out" / "console_browser"
+TOKEN = "console-browser-test-token"
 WAIT_MS = 300_000
 """Generous: on a loaded 2-core machine a dry run of N = 2 takes a minute or more."""
 
@@ -53,14 +58,18 @@ class GraphWatch:
         self.node = rclpy.create_node("console_test_watch")
         self.request_ids: set[str] = set()
         self.clips: list[str] = []
+        self.clip_keys: dict[str, tuple[int, str]] = {}
         self.node.create_subscription(RequestStatus, "/s3/status",
                                       lambda m: self.request_ids.add(m.request_id), RELIABLE)
-        self.node.create_subscription(ClipStream, "/s3/clip",
-                                      lambda m: self.clips.append(m.request_id), RELIABLE)
+        self.node.create_subscription(ClipStream, "/s3/clip", self.on_clip, RELIABLE)
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self.executor.spin, daemon=True)
         self.thread.start()
+
+    def on_clip(self, m):
+        self.clips.append(m.request_id)
+        self.clip_keys[m.request_id] = (int(m.candidate_index), m.retargeter)
 
     def stop(self):
         import rclpy
@@ -81,7 +90,10 @@ def console(tmp_path_factory):
         "parameters": {"bridge": {"release_sim_band": False}}}))
     port = _free_port()
     specs = node_specs(load_config(params), ROOT)
+    # Bound beyond loopback, so the page, its websocket and the 3D view relayed under /view all
+    # pass the token check (with the token in the URL, then the cookie the page sets).
     specs.append(NodeSpec(name="console", command=[sys.executable, "-m", "s3_ros.console_node",
+                                                   "--host", "0.0.0.0", "--token", TOKEN,
                                                    "--port", str(port),
                                                    "--view-port", str(_free_port())]))
     out = io.StringIO()
@@ -89,7 +101,7 @@ def console(tmp_path_factory):
     assert launcher.start() is None, out.getvalue()[-4000:]
     watch = GraphWatch()
     try:
-        yield f"http://127.0.0.1:{port}/", tmp, watch
+        yield f"http://127.0.0.1:{port}/?token={TOKEN}", tmp, watch
     finally:
         watch.stop()
         launcher.stop()
@@ -116,6 +128,17 @@ def _error_after(page, action, text):
     page.evaluate("document.getElementById('error').textContent = ''")
     action()
     sync_api.expect(page.locator("#error")).to_contain_text(text, timeout=30_000)
+
+
+def test_without_the_token_nothing_is_served_not_even_the_3d_view(console, page):
+    import urllib.error
+    import urllib.request
+    base = console[0].split("?")[0]
+    for path in ("", "log", "view/", "view/?token=wrong"):
+        with pytest.raises(urllib.error.HTTPError, match="403"):
+            urllib.request.urlopen(base + path, timeout=30)
+    with urllib.request.urlopen(f"{base}view/?token={TOKEN}", timeout=60) as r:
+        assert r.status == 200 and b"Viser" in r.read()
 
 
 def test_bad_input_shows_the_error_and_sends_nothing(console, page):
@@ -183,20 +206,47 @@ def test_prompt_table_execute_once_and_estop(console, page):
         expect(state).to_have_text("DISARMED", timeout=30_000)
     expect(state).to_have_text("ARMED", timeout=60_000)
 
-    execute = page.locator("button.execute").first
-    execute.click()
-    expect(page.locator("#info")).to_contain_text("sent for execution", timeout=30_000)
-    _error_after(page, execute.click, "executed already")
+    # Execute another non-REJECT row than the selector's choice (the operator's choice).
+    others = table.locator("tr:not(.chosen) button.execute-row")
+    assert others.count() >= 1, "every candidate but the chosen one is REJECT: nothing to test"
+    cand = int(others.first.get_attribute("data-cand"))
+    ret = others.first.get_attribute("data-ret")
+    others.first.click()
+    expect(page.locator("#info")).to_contain_text(
+        f"operator's choice, candidate {cand} / {ret}", timeout=30_000)
+    _error_after(page, page.locator("button.execute").first.click, "executed already")
+    _error_after(page, others.first.click, "executed already")
     run = page.locator(".req", has_text="execute ·").first
-    expect(run.locator(".state")).to_have_text(re.compile("executing|done"), timeout=WAIT_MS)
+    expect(run.locator(".operator-choice")).to_have_text(
+        f"operator's choice: candidate {cand} / {ret}")
+    expect(run.locator(".state")).to_have_text(re.compile("executing|done|failed|cancelled"),
+                                               timeout=WAIT_MS)
     page.screenshot(path=str(SHOTS / "executing.png"), full_page=True)
-    assert len([r for r in watch.request_ids if r.endswith("-x")]) == 1
+    assert run.locator(".state").text_content() in ("executing", "done"), run.text_content()
+    executions = [r for r in watch.request_ids if r.endswith("-x")]
+    assert len(executions) == 1
+    for _ in range(100):  # the watch's copy of /s3/clip may come a moment later
+        if executions[0] in watch.clip_keys:
+            break
+        page.wait_for_timeout(100)
+    assert watch.clip_keys.get(executions[0]) == (cand, ret)
 
     page.mouse.click(1400, 900)  # focus off the text fields: space is the e-stop
     page.keyboard.press("Space")
     expect(state).to_have_text("DAMPING", timeout=30_000)
     expect(page.locator("#bridge-detail")).to_contain_text("E-STOP LATCHED")
+    # The simulated G1 models neither motor heat nor a battery: the panel says so.
+    expect(page.locator("#motor-temperature")).to_have_text("temperature not reported")
+    expect(page.locator("#supply-voltage")).to_have_text("voltage not reported")
     page.screenshot(path=str(SHOTS / "estop.png"), full_page=True)
+
+    # The replay report of the executed clip (ended by the e-stop), read from the recording.
+    replay = page.locator("table.replay")
+    expect(replay).to_contain_text(executions[0], timeout=120_000)
+    expect(page.locator("#replay .pearson")).to_contain_text("Pearson r")
+    page.locator("#replay").scroll_into_view_if_needed()
+    page.screenshot(path=str(SHOTS / "replay.png"), full_page=True)
+    (SHOTS / "replay.txt").write_text(page.locator("#replay").inner_text())
     with page.expect_download() as download:
         page.click("#log-link")
     log = download.value.path().read_text()

@@ -11,8 +11,9 @@ so outcomes carry the simulated trajectory the 3D view plays). So it works again
 another host of the same ROS domain. Bound to an address other than loopback it asks for a
 token on every request (``s3.console_access``); it prints the page's address.
 
-The 3D view (``s3.console_view``, a viser server on ``--view-port``) runs only when the console
-is bound to loopback: viser's server has no token check.
+The 3D view (``s3.console_view``, a viser server on ``--view-port``) listens on loopback only,
+whatever the console's address: the page reaches it through the console's server (``/view``,
+``s3.console_server``), behind the same token check.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import asyncio
 import sys
 import threading
 from collections import OrderedDict
+from pathlib import Path
 
 import rclpy
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
@@ -36,6 +38,7 @@ from std_srvs.srv import Trigger
 
 from s3.console_access import Access
 from s3.console_queue import BRIDGE_STATES, ConsoleInputError, ConsoleQueue, RequestView
+from s3.console_replay import ReplayWatch, replay_summary
 from s3.console_server import page_url, run_server
 from s3.launcher import READY_MARKER
 
@@ -48,6 +51,9 @@ PARAMETER_SOURCES = {"mcap": ("recorder", "output"), "session_dir": ("selector",
 """What the page shows of the session, read from these nodes' parameters."""
 KEPT_REQUESTS = 20
 """Requests whose references and rollouts the 3D view keeps (older ones are dropped)."""
+REPLAY_PERIOD_S = 2.0
+"""How often the recording is read again while an ended execution is not in the report (the
+recorder flushes every second)."""
 
 
 class ConsoleNode(Node):
@@ -72,6 +78,10 @@ class ConsoleNode(Node):
         self.param_clients = {key: self.create_client(GetParameters, f"/{node}/get_parameters")
                               for key, (node, _) in PARAMETER_SOURCES.items()}
         self.create_timer(1.0, self.ask_session_info)
+        self.replay_watch = ReplayWatch()
+        self.replay_lock = threading.Lock()
+        self.replaying = False
+        self.create_timer(REPLAY_PERIOD_S, self.replay_if_due)
 
     # --- what the graph tells ------------------------------------------------------------
 
@@ -80,6 +90,8 @@ class ConsoleNode(Node):
                              reason=msg.reason, estop_latched=msg.estop_latched,
                              robot=msg.robot, policy=msg.policy, request_id=msg.request_id,
                              lowstate_age=float(msg.lowstate_age),
+                             max_motor_temperature=float(msg.max_motor_temperature),
+                             supply_voltage=float(msg.supply_voltage),
                              commands_sent=int(msg.commands_sent),
                              clips_refused=int(msg.clips_refused))
 
@@ -105,7 +117,7 @@ class ConsoleNode(Node):
     def show(self, request_id: str, candidate: int, retargeter: str) -> str:
         """Put one candidate in the 3D view; ConsoleInputError when it cannot be shown."""
         if self.view is None:
-            raise ConsoleInputError("the 3D view runs only when the console is bound to loopback")
+            raise ConsoleInputError("this console runs without a 3D view")
         key = (candidate, retargeter)
         ref = self.references.get(request_id, {}).get(key)
         if ref is None:
@@ -134,6 +146,27 @@ class ConsoleNode(Node):
             future = client.call_async(GetParameters.Request(names=[name]))
             future.add_done_callback(lambda f, key=key: self._got_parameter(key, f))
 
+    def replay_if_due(self) -> None:
+        """Read the recording again (off this thread) while an ended execution is missing
+        from the page's replay report."""
+        log = self.info.get("mcap")
+        with self.replay_lock:
+            if self.replaying or not self.replay_watch.due or not log:
+                return
+            self.replaying = True
+
+        def work() -> None:
+            try:
+                summary = replay_summary(Path(log))
+            except Exception as exc:  # the report must not take the console down
+                summary = {"log": log, "rows": [], "error": f"replay failed: {exc!r}"}
+            with self.replay_lock:
+                self.replay_watch.update(summary)
+                self.replaying = False
+            self.queue.set_replay(summary)
+
+        threading.Thread(target=work, daemon=True).start()
+
     def _got_parameter(self, key: str, future) -> None:
         values = future.result().values if future.result() else []
         if values and values[0].string_value:
@@ -142,9 +175,11 @@ class ConsoleNode(Node):
 
     def session_info(self) -> dict:
         info = dict(self.info)
-        if self.view is not None:
-            info["view_port"] = self.view.port
+        info["view"] = self.view is not None
         return info
+
+    def view_port(self) -> int | None:
+        return None if self.view is None else self.view.port
 
     # --- what the operator asks ------------------------------------------------------------
 
@@ -176,6 +211,9 @@ class ConsoleNode(Node):
             self.queue.on_result(view.request_id, r.state, r.message,
                                  [outcome_from_message(m) for m in sel.outcomes], chosen,
                                  sel.reason)
+            if view.execute:
+                with self.replay_lock:
+                    self.replay_watch.ended(view.request_id)
 
         self.action.send_goal_async(goal, feedback_callback=feedback).add_done_callback(accepted)
 
@@ -199,7 +237,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; "
                    "any other asks for a token)")
     p.add_argument("--port", type=int, default=8080)
-    p.add_argument("--view-port", type=int, default=8081, help="the 3D view's port (viser)")
+    p.add_argument("--view-port", type=int, default=8081, help="the 3D view's loopback port "
+                   "(viser; the page reaches it through the console's port)")
     p.add_argument("--token", default=None, help="the token to ask for (default: a random one "
                    "when bound to another address than loopback)")
     return p.parse_args(argv)
@@ -212,11 +251,9 @@ def main(argv: list[str] | None = None) -> int:
     access = Access(args.host, args.token)
     rclpy.init(args=["console", *args_all])
     queue = ConsoleQueue()
-    view = None
-    if not access.needs_token:
-        from s3.console_view import CandidateView
-        from s3.g1_model import load_g1
-        view = CandidateView(load_g1(), host=args.host, port=args.view_port)
+    from s3.console_view import CandidateView
+    from s3.g1_model import load_g1
+    view = CandidateView(load_g1(), host="127.0.0.1", port=args.view_port)
     node = ConsoleNode(queue, view)
     executor = SingleThreadedExecutor()
     executor.add_node(node)

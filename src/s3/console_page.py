@@ -29,12 +29,14 @@ tr.chosen td{background:#dfd;font-weight:bold}
 .req{border:1px solid #ccc;border-radius:4px;padding:6px;margin-bottom:8px}
 .req.done{border-color:#070}.req.failed,.req.refused{border-color:#b00}
 .state{font-weight:bold}
+#replay{overflow-x:auto}.replay-error{color:#b00}
 </style></head><body>
 <header>
  <button id="estop" title="e-stop (space bar)">E-STOP</button>
  <span>bridge <span id="bridge-state">unknown</span></span>
  <span id="bridge-detail"></span>
  <span>LowState age <span id="lowstate-age">-</span></span>
+ <span>motors <span id="motor-temperature">-</span> · supply <span id="supply-voltage">-</span></span>
  <span id="arm-box"><button id="arm">Arm…</button> <button id="disarm">Disarm…</button>
   <span id="confirm-box" style="display:none">
    <button id="confirm">Confirm</button> <button id="cancel-confirm">Cancel</button></span></span>
@@ -55,14 +57,16 @@ tr.chosen td{background:#dfd;font-weight:bold}
   <div>recording: <code id="mcap">-</code></div>
   <div>selector session log: <code id="session-dir">-</code></div>
   <div><a id="log-link" href="log">download the console log</a></div>
-  <div id="replay">replay report: <span id="replay-link">after the first executed clip</span></div>
   <div id="notices"></div>
  </section>
 </div>
 <div><section><h2>3D view <span id="view-note"></span></h2>
  <iframe id="view" title="3D view" style="width:100%;height:520px;border:0;display:none"></iframe>
  </section>
- <section><h2>Requests</h2><div id="requests">none yet</div></section></div>
+ <section><h2>Requests</h2><div id="requests">none yet</div></section>
+ <section><h2>Replay report of the executed clips</h2>
+  <div id="replay">after the first executed clip: simulated against executed tracking error</div>
+ </section></div>
 </main>
 <script>
 const token = new URLSearchParams(location.search).get("token");
@@ -97,10 +101,11 @@ $("cancel-confirm").onclick=()=>{pendingConfirm=null; $("confirm-box").style.dis
 $("submit").onclick=()=>send({op:"submit",text:$("text").value,n:$("n").value,
   seed:$("seed").value,options:$("options").value,execute:$("execute-now").checked});
 function openView(){  // loaded on first use: a WebGL scene costs the browser while shown
-  const vp=state.session.view_port, frame=$("view");
-  if(vp&&frame.style.display==="none"){
-    frame.src=location.protocol+"//"+location.hostname+":"+vp+"/"; frame.style.display="block"}}
+  const frame=$("view");  // the console's server relays viser under /view/
+  if(state.session.view&&frame.style.display==="none"){
+    frame.src="view/"+q; frame.style.display="block"}}
 function cellValue(c){const x=parseFloat(c); return isNaN(x)?c:x}
+function canRun(r){return r.state==="done"&&!r.execute}
 function table(r){
   if(!r.rows.length) return "";
   const [col,dir]=sortBy[r.request_id]||[-1,1];
@@ -112,7 +117,11 @@ function table(r){
   h+="</tr>";
   rows.forEach(row=>{h+="<tr class='"+(row.chosen?"chosen":"")+"'><td>"+(row.chosen?"▶":"")+
     " <button class='view' data-request='"+esc(r.request_id)+"' data-cand='"+row.key[0]+
-    "' data-ret='"+esc(row.key[1])+"'>view</button></td>";
+    "' data-ret='"+esc(row.key[1])+"'>view</button>"+
+    (canRun(r)&&row.executable&&!row.chosen?" <button class='execute-row' data-request='"+
+     esc(r.request_id)+"' data-cand='"+row.key[0]+"' data-ret='"+esc(row.key[1])+
+     "' title='execute this candidate instead of the selector&#39;s choice'>execute</button>":"")+
+    "</td>";
     row.cells.forEach(c=>{h+="<td>"+esc(c)+"</td>"}); h+="</tr>"});
   return h+"</table>";
 }
@@ -123,12 +132,31 @@ function draw(){
     (b.robot?" · "+b.robot+" / "+b.policy:"");
   $("lowstate-age").textContent=(b.lowstate_age<0?"none":(b.lowstate_age*1000).toFixed(0)+" ms")+
     (b.bridge_message_age>=0?" (reported "+b.bridge_message_age.toFixed(1)+" s ago)":"");
+  $("motor-temperature").textContent=b.max_motor_temperature===null?"temperature not reported":
+    "max "+b.max_motor_temperature.toFixed(0)+" °C";
+  $("supply-voltage").textContent=b.supply_voltage===null?"voltage not reported":
+    b.supply_voltage.toFixed(1)+" V";
   $("mcap").textContent=state.session.mcap||"-";
   $("session-dir").textContent=state.session.session_dir||"-";
-  $("view-note").textContent=state.session.view_port?"(left: reference, right: simulated rollout; "+
-    "'view' on a row below)":"(only when the console is bound to loopback)";
+  $("view-note").textContent=state.session.view?"(left: reference, right: simulated rollout; "+
+    "'view' on a row below)":"(this console runs without one)";
   $("notices").innerHTML=state.notices.map(n=>"<div>"+esc(n)+"</div>").join("");
+  drawReplay();
   drawRequests();
+}
+let replayDrawn=null;
+function drawReplay(){
+  const r=state.replay, j=JSON.stringify(r);
+  if(!r||j===replayDrawn) return;
+  replayDrawn=j;
+  let h="<div>of <code>"+esc(r.log)+"</code></div>";
+  if(r.error) h+="<div class='replay-error'>"+esc(r.error)+"</div>";
+  else if(!r.rows.length) h+="<div>no executed clip in the recording yet</div>";
+  else{h+="<table class='replay'><tr>"+r.columns.map(c=>"<th>"+esc(c)+"</th>").join("")+"</tr>"+
+    r.rows.map(row=>"<tr>"+row.map(c=>"<td>"+esc(c)+"</td>").join("")+"</tr>").join("")+
+    "</table><div class='pearson'>"+esc(r.pearson)+"</div>"+
+    r.problems.map(p=>"<div>"+esc(p)+"</div>").join("")}
+  $("replay").innerHTML=h;
 }
 // Each request keeps its element, redrawn only when that request changed: a button that is
 // replaced at every push could lose the operator's click.
@@ -151,13 +179,17 @@ function requestHtml(r){
     esc(r.text.slice(0,80))+" · N "+r.n+" · "+(r.execute?"execute":"dry run")+
     " · <span class='state'>"+esc(r.state)+"</span> "+esc(r.progress)+"</div>"+
     "<div class='message'>"+esc(r.message)+(r.reason&&r.reason!==r.message?" · "+esc(r.reason):"")+
-    (r.executed_as?" · executed as "+esc(r.executed_as):"")+"</div>"+
-    (r.state==="done"&&!r.execute?"<button class='execute' data-request='"+r.request_id+"'>Execute the choice</button>":"")+
+    (r.executed_as?" · executed as "+esc(r.executed_as):"")+
+    (r.operator_choice?" · <b class='operator-choice'>operator's choice: candidate "+
+     r.operator_choice[0]+" / "+esc(r.operator_choice[1])+"</b>":"")+"</div>"+
+    (canRun(r)?"<button class='execute' data-request='"+r.request_id+"'>Execute the choice</button>":"")+
     table(r);
 }
 $("requests").addEventListener("click",(ev)=>{
   const t=ev.target;
   if(t.classList.contains("execute")) send({op:"execute",request_id:t.dataset.request});
+  if(t.classList.contains("execute-row")) send({op:"execute",request_id:t.dataset.request,
+    key:[+t.dataset.cand,t.dataset.ret]});
   if(t.classList.contains("view")){openView(); send({op:"view",request_id:t.dataset.request,
     key:[+t.dataset.cand,t.dataset.ret]})}
   if(t.tagName==="TH"&&t.dataset.col!==undefined){

@@ -9,7 +9,10 @@ message the page shows.
 Execution: a request is sent as a dry run (sample, simulate, select) unless the operator asks
 for execution at once; a finished dry run with a choice can then be executed once, as a new
 request with the same text, N, seed and options (the pipeline is deterministic for a seed, so
-the selector makes the same choice).
+the selector makes the same choice). The operator may execute another non-REJECT row of the
+dry run instead: the new request then carries the option ``choose`` with that row's candidate,
+retargeter and reference hash (``s3.selection.forced_choice``: the selector executes exactly
+that reference or fails the request), and the log says it was the operator's choice.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from s3.errors import S3Error
 from s3.outcome import Outcome
 from s3.outcome_table import COLUMNS, outcome_row
 from s3.request_progress import (CANCELLED, DONE, FAILED, STAGE_NAMES, RequestProgress)
+from s3.selection import CHOOSE_OPTION, Choice
 
 MAX_PROMPT_CHARS = 500
 """The generator's default ``max_prompt_chars``: longer prompts are refused on the page."""
@@ -99,13 +103,18 @@ def _finite(x: float) -> float | None:
     return x if isinstance(x, (int, float)) and math.isfinite(x) else None
 
 
+def _rounded(x: float, digits: int) -> float | None:
+    """``x`` rounded for the page; None (JSON null: "not reported") for NaN or inf."""
+    return None if _finite(x) is None else round(x, digits)
+
+
 def table_rows(outcomes: list[Outcome], chosen: tuple[int, str] | None) -> list[dict]:
     """One row per outcome, sorted by (candidate, retargeter): ``cells`` in
     ``outcome_table.COLUMNS`` order, ``chosen``, and ``executable`` (gate not REJECT, no error)."""
     rows = []
     for o in sorted(outcomes, key=lambda o: o.key):
         rows.append({"key": [o.candidate_index, o.retargeter], "cells": list(outcome_row(o)),
-                     "chosen": chosen == o.key,
+                     "chosen": chosen == o.key, "reference_hash": o.reference_hash,
                      "executable": not o.error and o.gate_name != "REJECT"})
     return rows
 
@@ -129,6 +138,8 @@ class RequestView:
     reason: str = ""
     executed_as: str = ""
     """The id of the execution request sent from this dry run ('' if none)."""
+    operator_choice: tuple[int, str] | None = None
+    """(candidate, retargeter) the operator chose for this execution instead of the selector's."""
 
     @property
     def finished(self) -> bool:
@@ -143,8 +154,33 @@ class RequestView:
                 "expected": p.expected_outcomes, "rows": self.rows,
                 "chosen": list(self.chosen) if self.chosen else None, "reason": self.reason,
                 "executed_as": self.executed_as,
+                "operator_choice": list(self.operator_choice) if self.operator_choice else None,
                 "can_execute": (not self.execute and self.state == "done"
                                 and self.chosen is not None and not self.executed_as)}
+
+
+def _operator_row(dry: RequestView, key: object) -> tuple[tuple[int, str], str] | None:
+    """((candidate, retargeter), reference hash) of the row ``key`` the operator chose in
+    ``dry``; None for the selector's own choice (or no key); ConsoleInputError when ``key`` is
+    malformed, not in the table or REJECT."""
+    if key is None:
+        return None
+    if (not isinstance(key, (list, tuple)) or len(key) != 2 or isinstance(key[0], bool)
+            or not isinstance(key[0], int) or not isinstance(key[1], str)):
+        raise ConsoleInputError("a candidate to execute is [candidate index, retargeter]; "
+                                "nothing was sent")
+    wanted = (key[0], key[1])
+    if wanted == dry.chosen:
+        return None
+    row = next((r for r in dry.rows if tuple(r["key"]) == wanted), None)
+    if row is None:
+        raise ConsoleInputError(f"request {dry.request_id} has no candidate {wanted[0]} / "
+                                f"{wanted[1][:40]}; nothing was sent")
+    if not row["executable"]:
+        raise ConsoleInputError(f"candidate {wanted[0]} / {wanted[1]} of request "
+                                f"{dry.request_id} is REJECT (or its rollout failed): it may "
+                                "not be executed; nothing was sent")
+    return wanted, row["reference_hash"]
 
 
 @dataclass
@@ -156,6 +192,10 @@ class BridgeView:
     policy: str = ""
     request_id: str = ""
     lowstate_age: float = -1.0
+    max_motor_temperature: float = math.nan
+    """[deg C] hottest motor as the robot reports it; NaN: not reported."""
+    supply_voltage: float = math.nan
+    """[V] the motors' supply as the robot reports it; NaN: not reported."""
     commands_sent: int = 0
     clips_refused: int = 0
     received_at: float = 0.0
@@ -171,6 +211,8 @@ class ConsoleQueue:
         self.bridge = BridgeView()
         self.log: list[dict] = []
         self.notices: list[str] = []
+        self.replay: dict | None = None
+        """The replay report of the session's executed clips (``s3.console_replay``)."""
         self.version = 0
 
     def _changed(self) -> None:
@@ -191,17 +233,20 @@ class ConsoleQueue:
         return view
 
     def _add(self, request_id: str, text: str, n: int, seed: int, execute: bool,
-             options: dict[str, str]) -> RequestView:
+             options: dict[str, str],
+             operator_choice: tuple[int, str] | None = None) -> RequestView:
         view = RequestView(request_id, text, n, seed, execute, options, self._wall(),
-                           RequestProgress(num_candidates=n))
+                           RequestProgress(num_candidates=n), operator_choice=operator_choice)
         self.requests[request_id] = view
         self._log("sent", request_id=request_id, text=text, n=n, seed=seed, execute=execute,
-                  options=options)
+                  options=options, operator_choice=list(operator_choice) if operator_choice
+                  else None)
         self._changed()
         return view
 
-    def execution_of(self, request_id: object) -> RequestView:
-        """Record the execution request of finished dry run ``request_id`` (once only)."""
+    def execution_of(self, request_id: object, key: object = None) -> RequestView:
+        """Record the execution request of finished dry run ``request_id`` (once only): of the
+        selector's choice, or of the row ``key`` = [candidate, retargeter] the operator chose."""
         with self._lock:
             dry = self.requests.get(request_id) if isinstance(request_id, str) else None
             if dry is None:
@@ -216,7 +261,12 @@ class ConsoleQueue:
             if dry.state != "done" or dry.chosen is None:
                 raise ConsoleInputError(f"request {dry.request_id} has no choice to execute "
                                         f"(state {dry.state}); nothing was sent")
-            view = self._add(f"{dry.request_id}-x", dry.text, dry.n, dry.seed, True, dry.options)
+            options, chosen = dict(dry.options), _operator_row(dry, key)
+            if chosen is not None:
+                (index, retargeter), ref_hash = chosen
+                options[CHOOSE_OPTION] = Choice(index, retargeter, ref_hash).text()
+            view = self._add(f"{dry.request_id}-x", dry.text, dry.n, dry.seed, True, options,
+                             operator_choice=None if chosen is None else chosen[0])
             dry.executed_as = view.request_id
             return view
 
@@ -260,8 +310,15 @@ class ConsoleQueue:
             view.rows = table_rows(outcomes, chosen)
             self._log("executed" if view.execute and state == DONE else "ended",
                       request_id=request_id, state=view.state, message=message,
-                      chosen=list(chosen) if chosen else None, reason=reason)
+                      chosen=list(chosen) if chosen else None, reason=reason,
+                      operator_choice=view.operator_choice is not None)
             self._changed()
+
+    def set_replay(self, summary: dict) -> None:
+        with self._lock:
+            if summary != self.replay:
+                self.replay = summary
+                self._changed()
 
     def touch(self) -> None:
         """Something the page shows beside the queue changed (the session's paths)."""
@@ -290,9 +347,11 @@ class ConsoleQueue:
                                "policy": b.policy, "request_id": b.request_id,
                                "lowstate_age": round(b.lowstate_age, 4),
                                "bridge_message_age": round(since, 2),
+                               "max_motor_temperature": _rounded(b.max_motor_temperature, 1),
+                               "supply_voltage": _rounded(b.supply_voltage, 2),
                                "commands_sent": b.commands_sent,
                                "clips_refused": b.clips_refused},
-                    "notices": self.notices[-5:], **(extra or {})}
+                    "notices": self.notices[-5:], "replay": self.replay, **(extra or {})}
 
     def log_text(self) -> str:
         """The session log as JSON lines (what was sent and executed, in order)."""
