@@ -67,6 +67,14 @@ def _state(g1: G1Model, datas: list[mujoco.MjData]) -> RobotState:
                       gyro=qvel[:, 3:6])  # free-joint angular velocity is in the body frame
 
 
+def _as_slice(index: np.ndarray) -> slice | np.ndarray:
+    """``index`` (n,) int as a slice when it is a consecutive run (a view, not a copy, at each
+    of the 200 Hz physics steps), else unchanged."""
+    if index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
+        return slice(int(index[0]), int(index[0]) + index.size)
+    return index
+
+
 def rollout_batch(g1: G1Model, policy: Policy, references: list[RobotReference],
                   stop_after_fall: bool = True) -> list[RolloutResult]:
     """Roll out ``references`` in lockstep under ``policy``; one result per reference."""
@@ -76,6 +84,7 @@ def rollout_batch(g1: G1Model, policy: Policy, references: list[RobotReference],
     if any(abs(r.fps * g1.dt * round(1.0 / (r.fps * g1.dt)) - 1.0) > 1e-9 for r in refs):
         raise ValueError("reference rate must divide the physics rate (50 Hz on 200 Hz)")
     substeps = int(round(1.0 / (refs[0].fps * g1.dt)))
+    q_at, v_at, u_at = (_as_slice(np.asarray(a)) for a in (g1.qpos_adr, g1.dof_adr, g1.actuator_ids))
     datas = []
     for r in refs:
         d = mujoco.MjData(g1.model)
@@ -123,7 +132,7 @@ def rollout_batch(g1: G1Model, policy: Policy, references: list[RobotReference],
             cmd = PDCommand(q_target=command.q_target[i], dq_target=command.dq_target[i],
                             tau_ff=command.tau_ff[i], kp=command.kp[i], kd=command.kd[i])
             for _ in range(substeps):
-                d.ctrl[g1.actuator_ids] = pd_torque(cmd, d.qpos[g1.qpos_adr], d.qvel[g1.dof_adr])
+                d.ctrl[u_at] = pd_torque(cmd, d.qpos[q_at], d.qvel[v_at])
                 mujoco.mj_step(g1.model, d)
             if not np.isfinite(d.qpos).all():
                 active[i] = False

@@ -84,6 +84,7 @@ one QP per robot per tick, ~1 ms CPU with its assembly and the plan (daqp itself
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import daqp
@@ -484,9 +485,11 @@ class WBCPolicy(Policy):
         self._kp_pd = self.config.pd_gain_fraction * np.asarray(g1_spec.KP, dtype=float)
         self._kd_pd = self.config.pd_gain_fraction * np.asarray(g1_spec.KD, dtype=float)
         nv = m.nv
-        if not (np.array_equal(self.g1.dof_adr, np.arange(6, nv)) and nv == 6 + 29):
-            raise ValueError("wbc expects the free joint's 6 dofs followed by the 29 actuated "
-                             f"ones in MuJoCo order; the model's joint dofs are {self.g1.dof_adr}")
+        if not (np.array_equal(self.g1.dof_adr, np.arange(6, nv)) and nv == 6 + 29
+                and np.array_equal(self.g1.qpos_adr, np.arange(7, m.nq)) and m.nq == 7 + 29):
+            raise ValueError("wbc expects the free joint followed by the 29 actuated joints in "
+                             f"MuJoCo order; the model's joint dofs are {self.g1.dof_adr}, "
+                             f"their qpos {self.g1.qpos_adr}")
         self._M = np.zeros((nv, nv))
         self._jp = np.zeros((3, nv))
         self._jcom = np.zeros((3, nv))
@@ -652,10 +655,10 @@ class WBCPolicy(Policy):
         nv = m.nv
         d.qpos[0:3] = state.base_pos[i]
         d.qpos[3:7] = state.base_quat[i]
-        d.qpos[g1.qpos_adr] = state.q[i]
+        d.qpos[7:] = state.q[i]
         d.qvel[0:3] = state.base_lin_vel[i]
         d.qvel[3:6] = state.gyro[i]
-        d.qvel[g1.dof_adr] = state.dq[i]
+        d.qvel[6:] = state.dq[i]
         self._forward(d)
         M = self._M
         h = d.qfrc_bias.copy()
@@ -720,9 +723,11 @@ class WBCPolicy(Policy):
         jc = self._contact_jac       # (3 nc, nv) point Jacobians of the stance contact points
         nc = 0
         support: list[np.ndarray] = []
-        shifts = [foot_pos[s, :2] - kin.foot_pos[k, s, :2] for s in (0, 1) if stance[s]]
-        base_shift = (np.mean(shifts, axis=0) if shifts
-                      else state.base_pos[i, :2] - rob.ref.base_pos[k, :2])
+        base_shift = None
+        if not cfg.planner or not (stance[0] or stance[1]):   # (the planner does not use it)
+            shifts = [foot_pos[s, :2] - kin.foot_pos[k, s, :2] for s in (0, 1) if stance[s]]
+            base_shift = (np.mean(shifts, axis=0) if shifts
+                          else state.base_pos[i, :2] - rob.ref.base_pos[k, :2])
         for s in (0, 1):
             if rob.was_stance[s] and not stance[s]:   # lift-off: where the foot left from
                 rob.lift_pos[s] = foot_pos[s, :2]
@@ -852,7 +857,7 @@ class WBCPolicy(Policy):
         tau = M[6:] @ x[nb:] + h[6:]
         if nc:
             tau -= jtg[6:] @ x[:nb]
-        return np.clip(tau, -self._tau_max, self._tau_max)
+        return np.minimum(np.maximum(tau, -self._tau_max), self._tau_max)
 
     def _qp_buffers(self, nb: int) -> dict[str, np.ndarray]:
         """The QP's arrays for ``nb`` contact-force variables (0, 16 or 32), allocated once:
@@ -983,15 +988,15 @@ class WBCPolicy(Policy):
         t_rem = min(td - k, cfg.max_step_time * rob.ref.fps) / rob.ref.fps
         xi_td = wbc_dcm.predicted_dcm(xi, pivot, omega, t_rem)
         xi_plan = plan[2][min(td - k, len(plan[2]) - 1)]
-        lat = rot_pelvis[:2, 1] / max(np.linalg.norm(rot_pelvis[:2, 1]), 1e-6)
+        lat = rot_pelvis[:2, 1] / max(math.hypot(rot_pelvis[0, 1], rot_pelvis[1, 1]), 1e-6)
         side = 1.0 if s == 0 else -1.0
         j = min(int(kin.upcoming[k, s]), len(kin.footholds[s]) - 1)
         foothold = (kin.footholds[s][j] + (1.0 - cfg.offset_decay) * rob.offset[o]
                     + wbc_footsteps.step_correction(xi_td, xi_plan, cfg.step_gain_dcm,
                                                     cfg.max_step_correction))
-        if np.any(np.abs(cfg.step_gain_dcm * (xi_td - xi_plan)) > cfg.max_step_correction):
+        if (np.abs(cfg.step_gain_dcm * (xi_td - xi_plan)) > cfg.max_step_correction).any():
             # The correction saturated: the foot still lands where the DCM can go on over it.
-            fwd = rot_pelvis[:2, 0] / max(np.linalg.norm(rot_pelvis[:2, 0]), 1e-6)
+            fwd = rot_pelvis[:2, 0] / max(math.hypot(rot_pelvis[0, 0], rot_pelvis[1, 0]), 1e-6)
             foothold = wbc_footsteps.capturable(foothold, xi_td, fwd, lat, side,
                                                 cfg.capture_lead, cfg.capture_lead_lateral)
         foothold = wbc_footsteps.keep_clear(foothold, pivot, lat, side, cfg.min_step_width,
@@ -1010,8 +1015,8 @@ class WBCPolicy(Policy):
         if cfg.swing_land < 1.0:
             # Own height profile: on the floor at swing_land of the swing, then below it.
             lo, hi = rob.lift_frame[s], min(td, n - 1)
-            peak = float(np.clip(np.max(kin.sole_min[lo:hi + 1, s] - kin.floor[lo:hi + 1]),
-                                 cfg.swing_height_min, cfg.swing_height_max))
+            peak = min(max(float((kin.sole_min[lo:hi + 1, s] - kin.floor[lo:hi + 1]).max()),
+                           cfg.swing_height_min), cfg.swing_height_max)
             z, vz = wbc_footsteps.swing_height(progress, span / rob.ref.fps, peak, cfg.swing_land,
                                                cfg.landing_depth)
             p_des[2] = kin.floor[k] + self._flat_height[s] + z

@@ -19,6 +19,8 @@ on time.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -31,7 +33,7 @@ def smoothstep(u: float) -> float:
 def step_correction(xi_td: np.ndarray, xi_ref_td: np.ndarray, gain: float, max_shift: float) -> np.ndarray:
     """(2,) m, how far to move the reference's foothold: ``gain`` times the predicted DCM error
     at touchdown, each axis within +-``max_shift`` m."""
-    return np.clip(gain * (xi_td - xi_ref_td), -max_shift, max_shift)
+    return np.minimum(np.maximum(gain * (xi_td - xi_ref_td), -max_shift), max_shift)
 
 
 def swing_path(lift: np.ndarray, foothold: np.ndarray, progress: float, duration: float,
@@ -88,7 +90,7 @@ def keep_clear(target: np.ndarray, stance: np.ndarray, lateral: np.ndarray, side
     if width < min_width:
         out += (min_width - width) * side * lateral
     gap = out - stance
-    dist = float(np.linalg.norm(gap))
+    dist = math.hypot(gap[0], gap[1])
     if dist > max_reach:
         out = stance + gap * (max_reach / dist)
     return out
