@@ -53,7 +53,8 @@ COMMANDS: dict[str, str] = {
               "tilt beside the executed ones, plots and a report: "
               "./s3 replay LOG [--labels FILE] [--out DIR]",
     "console": "the operator console, a web page on the running graph (starts ./s3 up when "
-               "none runs): ./s3 console [--host H] [--port P] [--token T] [--no-graph]",
+               "none runs): ./s3 console [--host H] [--port P] [--token T] [--params PARAMS] "
+               "[--no-graph]",
     "eval": "the evaluation: prompts x N samples x retargeters rolled out (cached, parallel), "
             "then the per-sample table and the report: ./s3 eval PROMPTS [--n 8] "
             "[--retargeters direction,position] [--policy P] [--out DIR] [--workers K] "

@@ -20,8 +20,6 @@ from s3.errors import S3Error
 NOT_YET = (
     ("real captures of 1 m/s walking, runs and jumps under the whole-body controller (it "
      "falls; ./s3 bench verdict)", "issue 13"),
-    ("the console: executing another candidate than the selector's choice, and the replay "
-     "report on the page", "issue 14"),
 )
 
 
@@ -246,7 +244,9 @@ def cmd_demo(args: list[str]) -> int:
 
 
 PROMPT_USAGE = ("usage: ./s3 prompt TEXT [--n N] [--dry-run] [--wait] [--arm] [--seed S] "
-                "[--id ID] [--option KEY=VALUE] [--json FILE] [--timeout S]")
+                "[--id ID] [--option KEY=VALUE] [--choose INDEX:RETARGETER] [--json FILE] "
+                "[--timeout S]\n  --choose: execute that candidate instead of the selector's "
+                "choice (the request fails if it is REJECT or absent)")
 
 
 def _prompt_parameters(args: list[str]) -> dict | str:
@@ -270,6 +270,14 @@ def _prompt_parameters(args: list[str]) -> dict | str:
             if not rest or "=" not in rest[0]:
                 return "--option needs KEY=VALUE"
             params["options"] = [o for o in params["options"] if o] + [rest.pop(0)]
+        elif arg == "--choose":
+            from s3.selection import CHOOSE_OPTION, parse_choice
+            try:
+                choice = parse_choice(rest.pop(0) if rest else "")
+            except ValueError as exc:
+                return f"--choose: {exc}"
+            params["options"] = [o for o in params["options"] if o] + [
+                f"{CHOOSE_OPTION}={choice.text()}"]
         elif arg in ("--dry-run", "--wait", "--arm"):
             params[{"--dry-run": "execute", "--wait": "wait", "--arm": "arm"}[arg]] = (
                 arg != "--dry-run")
@@ -364,17 +372,24 @@ def cmd_replay(args: list[str]) -> int:
 
 
 def cmd_console(args: list[str]) -> int:
-    """The operator console (s3_ros.console_node); starts ``./s3 up`` first when no graph of
-    this checkout runs (--no-graph: use a graph elsewhere on the ROS domain)."""
+    """The operator console (s3_ros.console_node); starts ``./s3 up [PARAMS]`` first when no
+    graph of this checkout runs (--params PARAMS: its parameters file; --no-graph: use a graph
+    elsewhere on the ROS domain)."""
     if args in (["-h"], ["--help"]):
         print(COMMANDS["console"])
         return 0
-    graph = None
+    graph, up_args = None, []
+    if "--params" in args:
+        i = args.index("--params")
+        if i + 1 >= len(args):
+            print("./s3 console: --params needs a PARAMS.yaml", file=sys.stderr)
+            return 2
+        up_args, args = [args[i + 1]], args[:i] + args[i + 2:]
     if "--no-graph" in args:
         args = [a for a in args if a != "--no-graph"]
     elif _up_health() is None:
         print("./s3 console: no graph runs here; starting ./s3 up", flush=True)
-        graph = subprocess.Popen([sys.executable, "-m", "s3.cli", "up"])
+        graph = subprocess.Popen([sys.executable, "-m", "s3.cli", "up", *up_args])
     try:
         return subprocess.call([sys.executable, "-m", "s3_ros.console_node", *args])
     except KeyboardInterrupt:
