@@ -14,7 +14,7 @@ from s3_eval.captions import labelled
 from s3_eval.run import RunConfig, run
 from s3_eval.table import FIELD_NAMES, key_of, load_cached
 
-PROMPTS = [labelled(0, "a person waves with the right hand")]
+PROMPTS = [labelled(0, "a person waves with the right hand"), labelled(1, "a person jumps up")]
 CONFIG = RunConfig(n=1)
 
 
@@ -26,9 +26,10 @@ def verifier(name: str) -> NodeSpec:
 def test_the_graph_pool_gives_the_in_process_rows_and_arrays(tmp_path):
     local = run(PROMPTS, CONFIG, tmp_path / "local", workers=1, progress=False)
     with running([verifier("verifier_a"), verifier("verifier_b")], "eval_client"):
+        # Two local workers generate and retarget while the verifiers roll out.
         graph = run(PROMPTS, dataclasses.replace(CONFIG, graph=True), tmp_path / "graph",
-                    progress=False)
-    assert all(r.error == "" for r in graph) and len(graph) == len(local) == 2
+                    workers=2, progress=False)
+    assert all(r.error == "" for r in graph) and len(graph) == len(local) == 4
     for g, l in zip(graph, local):
         for name in FIELD_NAMES:
             a, b = getattr(g, name), getattr(l, name)

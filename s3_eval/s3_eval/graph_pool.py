@@ -4,7 +4,8 @@ Generation and retargeting stay in this process; each reference goes to a verifi
 VerifyReference goal (the pool's public interface: every verifier on the ROS domain serves
 ``/s3/verifiers/<id>/verify``, so verifier hosts started anywhere share a large run) with
 ``publish_trajectory`` set, for the achieved trajectory the cache keeps. A unit's references
-are split over the verifiers found, each share sent as one lockstep batch. Nothing is
+are split over the verifiers found, each share sent as one lockstep batch; local worker
+processes generate and retarget the next units meanwhile (``graph_units``). Nothing is
 published on the graph's topics: the selector and the recorder never see the run.
 
 A reference the message carries is what the in-process runner rolls out too
@@ -18,7 +19,9 @@ from __future__ import annotations
 import os
 import threading
 import time
+from collections import deque
 from collections.abc import Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -68,6 +71,7 @@ class VerifierPool:
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
         self.clients: dict[str, ActionClient] = {}
+        self.lock = threading.Lock()  # units in flight share the clients
         self.thread = threading.Thread(target=self.executor.spin, daemon=True)
         self.thread.start()
 
@@ -85,12 +89,13 @@ class VerifierPool:
         timeout = DISCOVERY_TIMEOUT_S if timeout is None else timeout
         deadline = time.monotonic() + timeout
         while True:
-            names = sorted(n for n, _ in get_action_names_and_types(self.node)
-                           if n.startswith(ACTION_PREFIX) and n.endswith(ACTION_SUFFIX))
-            for name in names:
-                if name not in self.clients:
-                    self.clients[name] = ActionClient(self.node, VerifyReference, name)
-            ready = [n for n in names if self.clients[n].server_is_ready()]
+            with self.lock:
+                names = sorted(n for n, _ in get_action_names_and_types(self.node)
+                               if n.startswith(ACTION_PREFIX) and n.endswith(ACTION_SUFFIX))
+                for name in names:
+                    if name not in self.clients:
+                        self.clients[name] = ActionClient(self.node, VerifyReference, name)
+                ready = [n for n in names if self.clients[n].server_is_ready()]
             if ready:
                 return ready
             if time.monotonic() > deadline:
@@ -141,7 +146,9 @@ class VerifierPool:
             else:
                 on_done(outcome_from_message(result.result.outcome))
 
-        self.clients[name].send_goal_async(goal).add_done_callback(accepted)
+        with self.lock:
+            future = self.clients[name].send_goal_async(goal)
+        future.add_done_callback(accepted)
 
     def _result(self, g1, ref: RobotReference, outcome: Outcome | str | None) -> GraphResult:
         empty = np.zeros((0, 29))
@@ -168,14 +175,27 @@ def _message(ref: RobotReference, index: int, count: int):
     return reference_to_message(ref, cand)
 
 
-def graph_units(todo, config) -> Iterator[list]:
-    """The samples of each unit, rolled out on the graph's verifier pool."""
-    from s3_eval.run import Stages, run_unit
-    stages = Stages(config)
+def graph_units(todo, config, workers: int = 1) -> Iterator[list]:
+    """The samples of each unit, rolled out on the graph's verifier pool.
+
+    Units are generated and retargeted over ``workers`` local processes while earlier units
+    are out on the pool: up to two units per verifier are in flight, so verifiers on other
+    hosts are kept busy and local work overlaps remote rollouts.
+    """
+    from s3.g1_model import load_g1
+    from s3_eval.run import finish_unit, prepared
     pool = VerifierPool(config.policy)
     try:
-        pool.verifiers()  # fail before any generation when there is no graph
-        for unit in todo:
-            yield run_unit(stages, unit, rollouts=lambda s, refs: pool.rollouts(s.g1, refs))
+        in_flight = 2 * len(pool.verifiers())  # and fail before any generation without a graph
+        g1 = load_g1()
+        with ThreadPoolExecutor(max_workers=in_flight) as threads:
+            futures: deque[Future] = deque()
+            for pending in prepared(todo, config, workers):
+                futures.append(threads.submit(
+                    finish_unit, pending, lambda refs: pool.rollouts(g1, refs)))
+                while len(futures) >= in_flight or (futures and futures[0].done()):
+                    yield futures.popleft().result()
+            while futures:
+                yield futures.popleft().result()
     finally:
         pool.close()

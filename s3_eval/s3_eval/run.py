@@ -28,7 +28,7 @@ import hashlib
 import json
 import multiprocessing
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -239,9 +239,9 @@ class Pending:
     reference: RobotReference | None
 
 
-RolloutFn = Callable[[Stages, list[RobotReference]], list]
+RolloutFn = Callable[[list[RobotReference]], list]
 """References -> one RolloutResult-like per reference (``verdict``, ``timeline``,
-``achieved_q``, ``achieved_base_pos``, ``achieved_base_quat``), or raises."""
+``achieved_q``, ``achieved_base_pos``, ``achieved_base_quat``, optional ``error``), or raises."""
 
 
 def local_rollouts(stages: Stages, refs: list[RobotReference]) -> list:
@@ -249,9 +249,13 @@ def local_rollouts(stages: Stages, refs: list[RobotReference]) -> list:
     return rollout_batch(stages.g1, stages.policy(), refs)
 
 
-def run_unit(stages: Stages, unit: Unit, rollouts: RolloutFn = local_rollouts
-             ) -> list[CachedSample]:
-    """Every (sample, retargeter) row of ``unit``, with its arrays."""
+def run_unit(stages: Stages, unit: Unit) -> list[CachedSample]:
+    """Every (sample, retargeter) row of ``unit``, with its arrays, rolled out here."""
+    return finish_unit(prepare_unit(stages, unit), lambda refs: local_rollouts(stages, refs))
+
+
+def prepare_unit(stages: Stages, unit: Unit) -> list[Pending]:
+    """Generation, retargeting and risk features of every (sample, retargeter) of ``unit``."""
     config = stages.config
     p = unit.prompt
     clips = generate(stages, unit)
@@ -275,11 +279,16 @@ def run_unit(stages: Stages, unit: Unit, rollouts: RolloutFn = local_rollouts
             feats = risk_features(clip.joints, ref).as_array()
             row.update(dict(zip(RISK_FIELDS, (float(v) for v in feats))))
             pending.append(Pending(row, clip, as_sent(ref)))
+    return pending
+
+
+def finish_unit(pending: list[Pending], rollouts: RolloutFn) -> list[CachedSample]:
+    """The rows and arrays of a prepared unit, its references rolled out by ``rollouts``."""
     todo = [q for q in pending if q.reference is not None]
     results: list = []
     if todo:
         try:
-            results = rollouts(stages, [q.reference for q in todo])
+            results = rollouts([q.reference for q in todo])
         except S3Error:
             raise  # the run cannot go on (policy unavailable, no graph): say why, stop
         except Exception as exc:  # noqa: BLE001 - a policy failure fails the unit's rows, not the run
@@ -324,6 +333,29 @@ def _worker_init(config: RunConfig) -> None:
 def _worker_run(unit: Unit) -> list[CachedSample]:
     assert _STAGES is not None
     return run_unit(_STAGES, unit)
+
+
+def _worker_prepare(unit: Unit) -> list[Pending]:
+    assert _STAGES is not None
+    return prepare_unit(_STAGES, unit)
+
+
+def prepared(todo: list[Unit], config: RunConfig, workers: int) -> Iterator[list[Pending]]:
+    """``prepare_unit`` of each unit of ``todo``, in order, over ``workers`` processes."""
+    if workers == 1:
+        stages = Stages(config)
+        for unit in todo:
+            yield prepare_unit(stages, unit)
+        return
+    with _pool(config, min(workers, len(todo))) as pool:
+        yield from pool.imap(_worker_prepare, todo, chunksize=1)
+
+
+def _pool(config: RunConfig, workers: int):
+    # One thread per worker process: the processes are the parallelism.
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    ctx = multiprocessing.get_context("spawn")
+    return ctx.Pool(workers, initializer=_worker_init, initargs=(config,))
 
 
 def write_manifest(out_dir: Path, config: RunConfig) -> None:
@@ -398,15 +430,12 @@ def _computed(todo: list[Unit], config: RunConfig, workers: int):
         return
     if config.graph:
         from s3_eval.graph_pool import graph_units
-        yield from graph_units(todo, config)
+        yield from graph_units(todo, config, workers)
         return
     if workers == 1:
         stages = Stages(config)
         for unit in todo:
             yield run_unit(stages, unit)
         return
-    # One thread per worker process: the processes are the parallelism.
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(min(workers, len(todo)), initializer=_worker_init, initargs=(config,)) as pool:
+    with _pool(config, min(workers, len(todo))) as pool:
         yield from pool.imap_unordered(_worker_run, todo, chunksize=1)
