@@ -341,14 +341,21 @@ def _worker_prepare(unit: Unit) -> list[Pending]:
 
 
 def prepared(todo: list[Unit], config: RunConfig, workers: int) -> Iterator[list[Pending]]:
-    """``prepare_unit`` of each unit of ``todo``, in order, over ``workers`` processes."""
+    """``prepare_unit`` of each unit of ``todo`` (as they finish), over ``workers`` processes."""
+    return _over_workers(prepare_unit, _worker_prepare, todo, config, workers)
+
+
+def _over_workers(job: Callable, worker_job: Callable, todo: list[Unit], config: RunConfig,
+                  workers: int) -> Iterator:
+    """``job(stages, unit)`` of each unit of ``todo`` here, or ``worker_job(unit)`` in
+    ``workers`` processes; the results as they finish."""
     if workers == 1:
         stages = Stages(config)
         for unit in todo:
-            yield prepare_unit(stages, unit)
+            yield job(stages, unit)
         return
     with _pool(config, min(workers, len(todo))) as pool:
-        yield from pool.imap(_worker_prepare, todo, chunksize=1)
+        yield from pool.imap_unordered(worker_job, todo, chunksize=1)
 
 
 def _pool(config: RunConfig, workers: int):
@@ -432,10 +439,4 @@ def _computed(todo: list[Unit], config: RunConfig, workers: int):
         from s3_eval.graph_pool import graph_units
         yield from graph_units(todo, config, workers)
         return
-    if workers == 1:
-        stages = Stages(config)
-        for unit in todo:
-            yield run_unit(stages, unit)
-        return
-    with _pool(config, min(workers, len(todo))) as pool:
-        yield from pool.imap_unordered(_worker_run, todo, chunksize=1)
+    yield from _over_workers(run_unit, _worker_run, todo, config, workers)
