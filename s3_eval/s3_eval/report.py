@@ -52,6 +52,10 @@ def _fmt(x: float | None, digits: int = 3) -> str:
     return "-" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
 
 
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" + ("" if n == 1 else "s")
+
+
 def _section(title: str, intro: str = "") -> list[str]:
     """A section's heading and its introductory paragraph."""
     return [f"## {title}", ""] + ([intro, ""] if intro else [])
@@ -158,10 +162,11 @@ def _header(evals, retargeters, semantic: SemanticDistances, parquet: bool) -> l
     policies = sorted({r.policy for ev in evals for r in ev.rows} - {""})
     for ev in evals:
         failed = sum(1 for r in ev.rows if r.error)
-        lines.append(f"- **{ev.source}**: {len(ev.prompts)} prompts in the rates, "
+        lines.append(f"- **{ev.source}**: {_count(len(ev.prompts), 'prompt')} in the rates, "
                      f"{len(ev.excluded)} excluded (asked to leave the upright state), "
-                     f"N = {ev.num_samples} samples each, {len(ev.rows)} rollouts "
-                     f"({failed} failed before a verdict: counted REJECT, not upright)")
+                     f"N = {_count(ev.num_samples, 'sample')} each, "
+                     f"{_count(len(ev.rows), 'rollout')} ({failed} failed before a verdict: "
+                     "counted REJECT, not upright)")
     lines += [f"- retargeters: {', '.join(retargeters)} (single sample: sample 0 under the "
               f"pool's first); policy: {', '.join(policies) or '-'}",
               f"- the raw table: `{SAMPLES_NAME}`" + (" and `samples.parquet`" if parquet else
