@@ -56,7 +56,7 @@ def test_the_core_library_imports_no_ros_and_no_node_package():
 def test_package_manifests_declare_no_other_node_package():
     for package in NODE_PACKAGES:
         xml = (ROOT / package / "package.xml").read_text()
-        for other in set(NODE_PACKAGES) - {package}:
+        for other in set(NODE_PACKAGES) - {package} | {TOOL_PACKAGE}:
             assert f">{other}<" not in xml, f"{package}/package.xml depends on {other}"
 
 

@@ -1,8 +1,17 @@
 """``./s3 eval`` (s3_eval.cli): bad input gets a clear error and exit status 1, before any work."""
 
+import subprocess
+import sys
+
 import pytest
 
 from s3_eval.cli import main
+
+
+def test_the_s3_cli_runs_the_eval_tool_in_a_subprocess():
+    done = subprocess.run([sys.executable, "-m", "s3.cli", "eval", "--help"], capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 0 and "usage: ./s3 eval" in done.stdout
 
 
 @pytest.fixture
