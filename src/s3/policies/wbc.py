@@ -327,6 +327,8 @@ class _RefKinematics:
     base_rot: np.ndarray     # (T, 3, 3) reference pelvis orientation (world from body)
     steady: np.ndarray       # (T,) bool, both feet stay in the same contact phase over the
                              # planner's preview window from this frame on
+    foothold_centre: np.ndarray  # (T, 2) m, centre of the stance feet's footholds per frame
+    foothold_share: np.ndarray   # (T, 2), each stance foot's share of it (``wbc_dcm``)
 
 
 @dataclass
@@ -474,11 +476,11 @@ class WBCPolicy(Policy):
         self._robots: list[_Robot] = []
         self._edge_cache: dict[int, np.ndarray] = {}
         # Per geom pair: 1 a left-foot geom with the floor, 2 a right-foot one, 0 any other.
-        self._floor_pair_bits = np.zeros((m.ngeom, m.ngeom), dtype=np.int64)
+        self._floor_pair_side = np.zeros((m.ngeom, m.ngeom), dtype=np.int64)
         for side in (0, 1):
             for g in self.g1.foot_geom_ids[side]:
-                self._floor_pair_bits[g, self.g1.floor_geom_id] = 1 << side
-                self._floor_pair_bits[self.g1.floor_geom_id, g] = 1 << side
+                self._floor_pair_side[g, self.g1.floor_geom_id] = 1 + side
+                self._floor_pair_side[self.g1.floor_geom_id, g] = 1 + side
         # m, height of each foot's body origin above the floor when its sole lies flat on it.
         self._flat_height = [float(-c[:, 2].min()) for c in self._corners]
         self._tau_max = np.asarray(g1_spec.EFFORT_LIMIT, dtype=float)
@@ -592,6 +594,7 @@ class WBCPolicy(Policy):
                                                     cfg.min_step_width)
         omega = wbc_dcm.omega_of(com[:, 2] - floor)
         dcm = wbc_dcm.reference_dcm(cop, omega, ref.fps)
+        foothold_centre, foothold_share = wbc_dcm.foothold_frames(phase, footholds)
         return _RefKinematics(com=com, foot_pos=foot_pos, foot_rot=foot_rot, foot_vel=foot_vel,
                               sole_min=sole_min, contact=contact, support_mid=mid, anchor=anchor,
                               anchor_vel=anchor_vel, load=load,
@@ -600,7 +603,8 @@ class WBCPolicy(Policy):
                               omega=omega, touchdown=next_touchdown(contact),
                               floor=floor, phase=phase, upcoming=upcoming, footholds=footholds,
                               sole_centre=corners_xy, base_rot=base_rot.reshape(t, 3, 3),
-                              steady=_steady(phase, max(int(cfg.preview * ref.fps), 1)))
+                              steady=_steady(phase, max(int(cfg.preview * ref.fps), 1)),
+                              foothold_centre=foothold_centre, foothold_share=foothold_share)
 
     # ------------------------------------------------------------------ act
     def act(self, state: RobotState, frame: np.ndarray) -> PolicyCommand:
@@ -664,8 +668,9 @@ class WBCPolicy(Policy):
         h = d.qfrc_bias.copy()
         qvel = d.qvel.copy()
         # Both feet's sole corners, QP contact points and sole centre, world frame, (2, 9, 3).
-        foot_pos = d.xpos[self._foot_ids]
-        world = foot_pos[:, None, :] + self._foot_pts @ d.xmat[self._foot_ids].reshape(2, 3, 3).transpose(0, 2, 1)
+        xpos, xmat = d.xpos, d.xmat     # (each access of MjData's arrays makes a new view)
+        foot_pos = xpos[self._foot_ids]
+        world = foot_pos[:, None, :] + self._foot_pts @ xmat[self._foot_ids].reshape(2, 3, 3).transpose(0, 2, 1)
         self._world = world
 
         touching = self._touching(d, world)
@@ -680,7 +685,7 @@ class WBCPolicy(Policy):
         mujoco.mj_jacSubtreeCom(m, d, jcom, g1.pelvis_id)
         vcom = jcom @ qvel
         omega_pre = np.sqrt(9.81 / max(float(com[2]), 0.3))
-        rot_pelvis = d.xmat[g1.pelvis_id].reshape(3, 3)
+        rot_pelvis = xmat[g1.pelvis_id].reshape(3, 3)
         for s in (0, 1):
             if kin.contact[k, s]:
                 rob.released[s] = False
@@ -760,7 +765,7 @@ class WBCPolicy(Policy):
                     # Due to land but not down yet: reach for the floor.
                     p_des[2] -= cfg.landing_depth
                     v_des[2] = min(v_des[2], -cfg.landing_speed)
-                rot = d.xmat[body].reshape(3, 3)
+                rot = xmat[body].reshape(3, 3)
                 e_rot = _rotation_vector(kin.foot_rot[k, s] @ rot.T)
                 a[r:r + 3] = cfg.kp_swing * (p_des - foot_pos[s]) + cfg.kd_swing * (v_des - vf[:3])
                 a[r + 3:r + 6] = cfg.kp_swing * e_rot - cfg.kd_swing * vf[3:]
@@ -777,7 +782,7 @@ class WBCPolicy(Policy):
             lo3, hi3 = pts3.min(axis=0), pts3.max(axis=0)
             box_lo, box_hi = lo3[:2], hi3[:2]
             if cfg.planner:
-                com_des[:2] = plan[1][0]
+                com_des[:2] = plan[1]
                 if len(pts) > 4:   # double support: the DCM leads the support by at most this
                     com_des[:2] = np.minimum(np.maximum(com_des[:2], box_lo - cfg.dcm_lead_double),
                                              box_hi + cfg.dcm_lead_double)
@@ -802,7 +807,7 @@ class WBCPolicy(Policy):
             xi = com[:2] + vcom[:2] / omega
             cop = xi + cfg.dcm_gain * (xi - com_des[:2])
             if cfg.planner:
-                cop = wbc_dcm.dcm_cop(plan[0][0], xi, com_des[:2], cfg.dcm_gain)
+                cop = wbc_dcm.dcm_cop(plan[0], xi, com_des[:2], cfg.dcm_gain)
             elif not cfg.com_from_feet:
                 cop -= kin.anchor_vel[k] / omega
             if cfg.cop_hull_single and len(pts) <= 4:
@@ -820,8 +825,7 @@ class WBCPolicy(Policy):
         # Pelvis orientation.
         jr = J[r:r + 3]
         mujoco.mj_jacBody(m, d, self._jp, jr, g1.pelvis_id)
-        rot_p = d.xmat[g1.pelvis_id].reshape(3, 3)
-        e_p = _rotation_vector(kin.base_rot[k] @ rot_p.T)
+        e_p = _rotation_vector(kin.base_rot[k] @ rot_pelvis.T)
         a[r:r + 3] = cfg.kp_pelvis * e_p - cfg.kd_pelvis * (jr @ qvel)
         w[r:r + 3] = cfg.w_pelvis
         r += 3
@@ -928,11 +932,12 @@ class WBCPolicy(Policy):
 
     def _plan(self, rob: _Robot, d: mujoco.MjData, k: int, stance: list[bool],
               omega: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The planned CoP (H, 2) m and DCM (H, 2) m over the next ``preview`` s (world xy):
-        each reference contact phase moved by its foot's offset (a stance foot's actual offset
-        from the reference's foothold, a swing foot's planned correction), the CoP now the
-        centre of the actual stance soles; and the nominal DCM (H, 2) m, the same plan with each
-        swing foot on its uncorrected foothold (``step_from_nominal``)."""
+        """The CoP planned over the next ``preview`` s (world xy): each reference contact phase
+        moved by its foot's offset (a stance foot's actual offset from the reference's foothold,
+        a swing foot's planned correction), the CoP now the centre of the actual stance soles.
+        Returns its CoP now (2,) m and DCM now (2,) m, and the nominal plan's CoP (H, 2) m, the
+        same plan with each swing foot on its uncorrected foothold (``step_from_nominal``),
+        whose DCM the footstep correction is measured against (``wbc_dcm.dcm_at``)."""
         kin = rob.kin
         t = kin.contact.shape[0]
         for s in (0, 1):
@@ -942,8 +947,8 @@ class WBCPolicy(Policy):
         if kin.steady[k] and stance[0] and stance[1]:
             # Both feet stay on their current footholds over the window (standing, arm motions,
             # squats): the CoP is their centre and the bounded DCM sits on it.
-            centre = np.broadcast_to(0.5 * (self._sole_centre(0) + self._sole_centre(1)), (n, 2))
-            return centre, centre, centre
+            centre = 0.5 * (self._sole_centre(0) + self._sole_centre(1))
+            return centre, centre, np.broadcast_to(centre, (n, 2))
         idx = np.minimum(np.arange(k, k + n), t - 1)
         yaw = 2.0 * np.arctan2(rob.ref.base_quat[k, 3], rob.ref.base_quat[k, 0])
         cfg = self.config
@@ -957,18 +962,19 @@ class WBCPolicy(Policy):
             for s in swing:
                 nominal[s] = (1.0 - cfg.offset_decay) * rob.offset[1 - s]
             offsets.append(nominal)
-        cop = wbc_dcm.planned_cop(kin.phase[idx], kin.footholds, np.stack(offsets), kin.upcoming[k],
-                                  yaw, 1.0 - cfg.offset_decay, 1.0 - cfg.offset_decay_lateral,
-                                  kin.com[idx, :2])
+        later = np.maximum(kin.phase[idx] - kin.upcoming[k], 0)
+        cop = wbc_dcm.planned_cop(kin.foothold_centre[idx], kin.foothold_share[idx], later,
+                                  np.stack(offsets), yaw, 1.0 - cfg.offset_decay,
+                                  1.0 - cfg.offset_decay_lateral, kin.com[idx, :2])
         if stance[0] or stance[1]:
             cop[:, 0] = (self._world[:, 8, :2].mean(axis=0) if stance[0] and stance[1]
                          else self._sole_centre(0 if stance[0] else 1))
-        dcm = wbc_dcm.preview_dcm(cop, omega, rob.ref.fps)
-        return cop[0], dcm[0], dcm[-1]
+        return cop[0, 0], wbc_dcm.dcm_at(cop[0], omega, rob.ref.fps, 0), cop[-1]
 
     def _planned_swing(self, rob: _Robot, d: mujoco.MjData, s: int, k: int, stance: list[bool],
                        xi: np.ndarray, omega: float, rot_pelvis: np.ndarray,
-                       plan: tuple[np.ndarray, np.ndarray], v_des: np.ndarray) -> np.ndarray:
+                       plan: tuple[np.ndarray, np.ndarray, np.ndarray],
+                       v_des: np.ndarray) -> np.ndarray:
         """(3,) m, swing-foot target (``planner``): horizontally a path from where the foot
         lifted off to the planned foothold (the reference's, widened to ``min_step_width``, moved
         by the stance foot's offset less the fraction ``offset_decay`` and by the DCM error
@@ -987,7 +993,7 @@ class WBCPolicy(Policy):
         pivot = self._sole_centre(o)
         t_rem = min(td - k, cfg.max_step_time * rob.ref.fps) / rob.ref.fps
         xi_td = wbc_dcm.predicted_dcm(xi, pivot, omega, t_rem)
-        xi_plan = plan[2][min(td - k, len(plan[2]) - 1)]
+        xi_plan = wbc_dcm.dcm_at(plan[2], omega, rob.ref.fps, td - k)
         lat = rot_pelvis[:2, 1] / max(math.hypot(rot_pelvis[0, 1], rot_pelvis[1, 1]), 1e-6)
         side = 1.0 if s == 0 else -1.0
         j = min(int(kin.upcoming[k, s]), len(kin.footholds[s]) - 1)
@@ -1040,9 +1046,9 @@ class WBCPolicy(Policy):
         ``world`` (2, 9, 3), this tick's foot points) is within ``touch_margin`` of it."""
         touch = [False, False]
         if d.ncon:
-            # One table lookup over the contact list: bit 1 a left-foot/floor pair, bit 2 right.
+            # One table lookup over the contact list: 1 a left-foot/floor pair, 2 a right one.
             pairs = d.contact.geom[:d.ncon]
-            bits = int(np.bitwise_or.reduce(self._floor_pair_bits[pairs[:, 0], pairs[:, 1]]))
-            touch = [bool(bits & 1), bool(bits & 2)]
+            codes = self._floor_pair_side[pairs[:, 0], pairs[:, 1]].tolist()
+            touch = [1 in codes, 2 in codes]
         low = world[:, :4, 2].min(axis=1) < self.config.touch_margin
         return [touch[0] or bool(low[0]), touch[1] or bool(low[1])]

@@ -75,19 +75,50 @@ def preview_dcm(cop: np.ndarray, omega: float, fps: float) -> np.ndarray:
                    zi=decay * rev[..., :1, :])[0][..., ::-1, :]
 
 
-def planned_cop(phase: np.ndarray, footholds: list[np.ndarray], offset: np.ndarray,
-                upcoming: np.ndarray, yaw: float, keep_forward: float, keep_lateral: float,
+def dcm_at(cop: np.ndarray, omega: float, fps: float, j: int) -> np.ndarray:
+    """(..., 2) m, frame ``j`` of ``preview_dcm(cop, omega, fps)`` (``cop`` (..., H, 2) m), as
+    one weighted sum: xi_j = sum_{i=j}^{H-2} (1 - a) a^(i-j) p_i + a^(H-1-j) p_{H-1},
+    a = exp(-omega / fps)."""
+    h = cop.shape[-2]
+    j = min(max(int(j), 0), h - 1)
+    power = float(np.exp(-omega / fps)) ** np.arange(h - j)
+    weight = (1.0 - power[1] if h - j > 1 else 0.0) * power
+    weight[-1] = power[-1]
+    return weight @ cop[..., j:, :]
+
+
+def foothold_frames(phase: np.ndarray, footholds: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame, the centre of the stance feet's footholds and each foot's share of it.
+
+    Args:
+        phase: (T, 2) int, contact phase of each foot per frame (-1 in swing).
+        footholds: per foot (P_s, 2) m, the reference's footholds.
+
+    Returns:
+        centre: (T, 2) m, mean of the footholds of the feet in contact (0 in flight);
+        share: (T, 2), 1 / (number of feet in contact) for a foot in contact, else 0.
+    """
+    on = phase >= 0
+    count = on.sum(axis=1, keepdims=True)
+    share = on / np.maximum(count, 1)
+    base = np.stack([footholds[s][np.clip(phase[:, s], 0, len(footholds[s]) - 1)]
+                     for s in (0, 1)], axis=1)                             # (T, 2 feet, 2)
+    return (share[..., None] * base).sum(axis=1), share
+
+
+def planned_cop(centre: np.ndarray, share: np.ndarray, later: np.ndarray, offset: np.ndarray,
+                yaw: float, keep_forward: float, keep_lateral: float,
                 com_xy: np.ndarray) -> np.ndarray:
     """(K, H, 2) m, the CoP planned over a window of H frames for each of K offsets: the centre
     of the stance feet's footholds, each moved by its foot's offset, the CoM's ground projection
     in flight.
 
     Args:
-        phase: (H, 2) int, contact phase of each foot per window frame (-1 in swing).
-        footholds: per foot (P_s, 2) m, the reference's footholds.
+        centre, share: (H, 2) m and (H, 2), ``foothold_frames`` over the window.
+        later: (H, 2) int, per foot how many phases after the one it is in or lands in next
+            (now) the window frame's phase is (0 for the current or next one).
         offset: (K, 2, 2) m, per plan and foot its offset from the reference's foothold (a
             stance foot's actual one, a swing foot's planned correction).
-        upcoming: (2,) int, the phase each foot is in or lands in next, now.
         yaw: rad, the reference's heading now; keep_forward, keep_lateral: fraction of an offset
             (along / across the heading) kept per later phase: the plan leads back onto the
             reference's path, and the DCM error it then shows lengthens or shortens the steps.
@@ -95,13 +126,10 @@ def planned_cop(phase: np.ndarray, footholds: list[np.ndarray], offset: np.ndarr
     """
     fwd = np.array([np.cos(yaw), np.sin(yaw)])
     lat = np.array([-fwd[1], fwd[0]])
-    on = phase >= 0                                                        # (H, 2)
-    later = np.maximum(phase - upcoming, 0)                                # (H, 2)
-    base = np.stack([footholds[s][np.clip(phase[:, s], 0, len(footholds[s]) - 1)]
-                     for s in (0, 1)], axis=1)                             # (H, 2 feet, 2)
-    along = (offset @ fwd)[:, None, :] * keep_forward ** later              # (K, H, 2 feet)
-    across = (offset @ lat)[:, None, :] * keep_lateral ** later
-    pos = base + along[..., None] * fwd + across[..., None] * lat          # (K, H, 2 feet, 2)
-    total = (pos * on[..., None]).sum(axis=2)
-    count = on.sum(axis=1)[:, None]
-    return np.where(count > 0, total / np.maximum(count, 1), com_xy + offset.mean(axis=1)[:, None, :])
+    along = (share * keep_forward ** later) @ (offset @ fwd).T              # (H, K)
+    across = (share * keep_lateral ** later) @ (offset @ lat).T
+    cop = centre + along.T[..., None] * fwd + across.T[..., None] * lat     # (K, H, 2)
+    flight = share[:, 0] + share[:, 1] == 0.0
+    if flight.any():
+        cop[:, flight] = com_xy[flight] + offset.mean(axis=1)[:, None, :]
+    return cop
