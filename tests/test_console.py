@@ -145,6 +145,13 @@ def test_table_rows_mark_errors_not_executable():
     assert rows[0]["cells"][2] == "ERROR" and not rows[0]["executable"]
 
 
+def test_rows_are_executable_under_the_selectors_criterion():
+    still = _outcome(0, gate_strict=criteria.REJECT)  # paper PASS, base did not follow
+    assert table_rows([still], None, "paper")[0]["executable"]
+    assert not table_rows([still], None, "strict")[0]["executable"]
+    assert table_rows([still], None, "a newer one")[0]["executable"]  # the paper's then
+
+
 def test_bridge_shows_its_lowstate_age_and_how_old_its_message_is():
     now = [10.0]
     q = ConsoleQueue(clock=lambda: now[0])

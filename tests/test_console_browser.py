@@ -244,7 +244,7 @@ def test_prompt_table_execute_once_and_estop(console, page):
     replay = page.locator("table.replay")
     expect(replay).to_contain_text(executions[0], timeout=120_000)
     expect(page.locator("#replay .pearson")).to_contain_text("Pearson r")
-    page.locator("#replay").scroll_into_view_if_needed()
+    page.evaluate("window.scrollTo(0, 0)")  # the sticky header stays on top of the shot
     page.screenshot(path=str(SHOTS / "replay.png"), full_page=True)
     (SHOTS / "replay.txt").write_text(page.locator("#replay").inner_text())
     with page.expect_download() as download:

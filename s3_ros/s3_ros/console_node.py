@@ -210,7 +210,7 @@ class ConsoleNode(Node):
             chosen = (int(sel.chosen_index), sel.chosen_retargeter) if sel.has_choice else None
             self.queue.on_result(view.request_id, r.state, r.message,
                                  [outcome_from_message(m) for m in sel.outcomes], chosen,
-                                 sel.reason)
+                                 sel.reason, sel.criterion or "paper")
             if view.execute:
                 with self.replay_lock:
                     self.replay_watch.ended(view.request_id)

@@ -30,7 +30,8 @@ from s3.errors import S3Error
 from s3.outcome import Outcome
 from s3.outcome_table import COLUMNS, outcome_row
 from s3.request_progress import (CANCELLED, DONE, FAILED, STAGE_NAMES, RequestProgress)
-from s3.selection import CHOOSE_OPTION, Choice
+from s3.criteria import REJECT
+from s3.selection import CHOOSE_OPTION, Choice, rank_function
 
 MAX_PROMPT_CHARS = 500
 """The generator's default ``max_prompt_chars``: longer prompts are refused on the page."""
@@ -108,14 +109,20 @@ def _rounded(x: float, digits: int) -> float | None:
     return None if _finite(x) is None else round(x, digits)
 
 
-def table_rows(outcomes: list[Outcome], chosen: tuple[int, str] | None) -> list[dict]:
+def table_rows(outcomes: list[Outcome], chosen: tuple[int, str] | None,
+               criterion: str = "paper") -> list[dict]:
     """One row per outcome, sorted by (candidate, retargeter): ``cells`` in
-    ``outcome_table.COLUMNS`` order, ``chosen``, and ``executable`` (gate not REJECT, no error)."""
+    ``outcome_table.COLUMNS`` order, ``chosen``, and ``executable`` (not REJECT under the
+    selector's ``criterion``, a criterion this console does not know: the paper's; no error)."""
+    try:
+        rank = rank_function(criterion)
+    except ValueError:
+        rank = rank_function("paper")
     rows = []
     for o in sorted(outcomes, key=lambda o: o.key):
         rows.append({"key": [o.candidate_index, o.retargeter], "cells": list(outcome_row(o)),
                      "chosen": chosen == o.key, "reference_hash": o.reference_hash,
-                     "executable": not o.error and o.gate_name != "REJECT"})
+                     "executable": not o.error and rank(o)[0] < REJECT})
     return rows
 
 
@@ -300,14 +307,14 @@ class ConsoleQueue:
             self._changed()
 
     def on_result(self, request_id: str, state: int, message: str, outcomes: list[Outcome],
-                  chosen: tuple[int, str] | None, reason: str) -> None:
+                  chosen: tuple[int, str] | None, reason: str, criterion: str = "paper") -> None:
         with self._lock:
             view = self.requests.get(request_id)
             if view is None:
                 return
             view.state = TERMINAL.get(state, "failed")
             view.message, view.chosen, view.reason = message, chosen, reason
-            view.rows = table_rows(outcomes, chosen)
+            view.rows = table_rows(outcomes, chosen, criterion)
             self._log("executed" if view.execute and state == DONE else "ended",
                       request_id=request_id, state=view.state, message=message,
                       chosen=list(chosen) if chosen else None, reason=reason,
