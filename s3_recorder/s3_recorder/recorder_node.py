@@ -122,7 +122,8 @@ class _Recorded:
 class RecorderNode(Node):
     def __init__(self) -> None:
         super().__init__("recorder")
-        output = str(self.declare_parameter("output", "").value) or str(default_output())
+        asked = str(self.declare_parameter("output", "").value)
+        output = asked or str(default_output())
         max_size = int(self.declare_parameter("max_bag_size", 0).value)
         max_duration = float(self.declare_parameter("max_bag_duration", 0.0).value)
         flush_period = float(self.declare_parameter("flush_period", 1.0).value)
@@ -138,7 +139,7 @@ class RecorderNode(Node):
         except ValueError as exc:
             raise S3Error(str(exc)) from None
         self.writer = BagWriter(Path(output), rotation=rotation, compression=compression)
-        if str(self.writer.folder) != output:  # the folder chosen, for whoever asks (the console)
+        if str(self.writer.folder) != asked:  # the folder chosen, for whoever asks (the console)
             self.set_parameters([rclpy.parameter.Parameter(
                 "output", rclpy.parameter.Parameter.Type.STRING, str(self.writer.folder))])
         self.read_msg = share_dir_reader(get_package_share_directory)
