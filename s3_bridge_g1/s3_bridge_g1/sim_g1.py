@@ -181,7 +181,9 @@ class SimulatedG1:
 
     def state(self) -> LowLevelState:
         """The robot's state as LowState reports it: joints, orientation and gyro at the current
-        time; the accelerometer (MuJoCo's sensor) over the last step."""
+        time; the accelerometer (MuJoCo's sensor) over the last step. Motor temperature and
+        voltage are not modelled: NaN here, zero on the wire (``s3.motor_health``: not
+        reported)."""
         g1, data = self.g1, self.data
         quat = data.qpos[3:7].copy()
         if self._gyro_rotation is not None:
