@@ -77,9 +77,10 @@ steps) the low-gain PD adds joint stiffness and damping toward the reference, wh
 held torque from drifting the robot away (pure torque held open-loop for 20 ms is less robust).
 
 Rate: 50 Hz, the verifier's control rate (the rollout holds each command for 4 physics steps);
-one QP per robot per tick, ~1 ms CPU with its assembly and the plan (daqp itself well under
-0.1 ms); a 5 s clip (10 s simulated with the stance blends) costs ~0.6-0.75 s CPU, of which the
-2000 physics steps are ~0.19 s.
+one QP per robot per tick, ~0.4 ms CPU with its assembly and the plan, of which daqp (its dense
+factorisation of the 67-variable QP) is ~0.1 ms and MuJoCo's forward pieces ~0.03 ms; a 5 s clip
+(10 s simulated with the stance blends) costs ~0.4 s CPU, of which the 2000 physics steps and
+the rollout loop are ~0.2 s (``benchmarks/wbc_cpu_bench.py``).
 """
 
 from __future__ import annotations
@@ -366,14 +367,20 @@ def _hull(pts: np.ndarray) -> np.ndarray:
     return np.array(half(p) + half(p[::-1]))
 
 
+def _edge_vectors(h: np.ndarray) -> np.ndarray:
+    """(n, 2) the edges of polygon ``h`` (n, 2): vertex i to vertex i + 1 (cyclic)."""
+    return np.concatenate((h[1:], h[:1])) - h
+
+
 def _ccw_polygon(pts: np.ndarray, order: tuple[int, ...] | None) -> np.ndarray | None:
     """``pts`` (n, 2) in the order ``order`` when that is a strictly convex counter-clockwise
     polygon, else None."""
     if order is None or len(order) != len(pts):
         return None
     h = pts[list(order)]
-    e = np.roll(h, -1, axis=0) - h
-    turn = e[:, 0] * np.roll(e[:, 1], -1) - e[:, 1] * np.roll(e[:, 0], -1)
+    e = _edge_vectors(h)
+    nxt = np.concatenate((e[1:], e[:1]))
+    turn = e[:, 0] * nxt[:, 1] - e[:, 1] * nxt[:, 0]
     return h if (turn > 1e-12).all() else None
 
 
@@ -394,13 +401,14 @@ def _into_hull(x: np.ndarray, pts: np.ndarray, margin: float,
         r = h - c
         n = np.linalg.norm(r, axis=1, keepdims=True)
         h = c + r * np.maximum(n - margin, 0.0) / np.maximum(n, 1e-9)
-    e = np.roll(h, -1, axis=0) - h
-    cross = e[:, 0] * (x[1] - h[:, 1]) - e[:, 1] * (x[0] - h[:, 0])
-    if np.all(cross >= 0.0):
+    e = _edge_vectors(h)
+    rel = x - h
+    cross = e[:, 0] * rel[:, 1] - e[:, 1] * rel[:, 0]
+    if (cross >= 0.0).all():
         return x
-    t = np.clip(np.einsum("ij,ij->i", x - h, e) / np.maximum(np.einsum("ij,ij->i", e, e), 1e-12), 0.0, 1.0)
+    t = np.minimum(np.maximum((rel * e).sum(axis=1) / np.maximum((e * e).sum(axis=1), 1e-12), 0.0), 1.0)
     proj = h + t[:, None] * e
-    return proj[np.argmin(np.linalg.norm(proj - x, axis=1))]
+    return proj[np.argmin(((proj - x) ** 2).sum(axis=1))]
 
 
 def _steady(phase: np.ndarray, window: int) -> np.ndarray:
@@ -949,7 +957,8 @@ class WBCPolicy(Policy):
             # squats): the CoP is their centre and the bounded DCM sits on it.
             centre = 0.5 * (self._sole_centre(0) + self._sole_centre(1))
             return centre, centre, np.broadcast_to(centre, (n, 2))
-        idx = np.minimum(np.arange(k, k + n), t - 1)
+        # The window's frames, held on the last frame past the clip's end (a view when inside).
+        idx = slice(k, k + n) if k + n <= t else np.minimum(np.arange(k, k + n), t - 1)
         yaw = 2.0 * np.arctan2(rob.ref.base_quat[k, 3], rob.ref.base_quat[k, 0])
         cfg = self.config
         swing = [s for s in (0, 1) if not stance[s] and stance[1 - s]]
