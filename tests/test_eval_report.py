@@ -290,3 +290,23 @@ def test_one_retargeter_has_no_union_pool(tmp_path):
     text = write_report(rows, tmp_path, None).read_text()
     assert "| union |" not in text and "any retargeter (union)" not in text
     assert "| generated | direction | physics best-of-N (S3, paper criterion) | 0.500 [" in text
+
+
+def test_the_strict_arm_executes_what_criterion_strict_would():
+    # Only P2's direction sample 6 keeps its base within the strict bounds: the strict arm
+    # executes it where the paper's physics arm keeps the lowest e (sample 0); elsewhere every
+    # sample is strict REJECT, so it executes nothing.
+    from dataclasses import replace
+    rows = [replace(r, tracked_strict=True, gate_strict="PASS")
+            if (r.prompt_id, r.sample, r.retargeter, r.source) == (2, 6, "direction", "generated")
+            else r for r in table()]
+    prompts = [p for p in group_prompts(rows) if p.source == "generated"]
+    ev = evaluate_source("generated", prompts, R, DISTANCES)
+    p2 = next(c for c in ev.choices[UNION] if c.prompt.prompt_id == 2)
+    assert p2.chosen["physics"].key == (0, "direction")
+    assert p2.chosen["strict"].key == (6, "direction")
+    strict = ev.summaries[UNION]["strict"]
+    assert (strict.tracked_strict.k, strict.tracked_strict.n) == (1, 4)
+    assert strict.gates == (1, 0, 0, 3)
+    assert ev.summaries[UNION]["oracle"].tracked_strict.k == 1
+    assert ev.summaries[UNION]["physics"].tracked_strict.k == 0

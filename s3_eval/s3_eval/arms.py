@@ -9,6 +9,8 @@ same pool (``s3.selection`` computes each):
   fitted on every sample of the evaluated population, so the choice does not depend on the
   order prompts ran in);
 - ``physics``: S3's selection under the paper criterion, the lowest (gate, e);
+- ``strict``: S3's selection under the strict criterion (the paper's tracking plus the base
+  and heading bounds of ``s3.criteria``, its own gate), what ``criterion: strict`` executes;
 - ``oracle``: no choice, the ceiling: does any sample of the pool stay upright;
 - ``semantic`` (beyond the paper): :func:`s3.selection.semantic_select`, when text-motion
   distances are given.
@@ -31,11 +33,12 @@ from s3.selection import RiskNormalizer, first_sample, kinematic_best, select, s
 from s3.stats import wilson_interval
 from s3_eval.table import RISK_FIELDS, SampleRow
 
-ARMS = ("single", "kinematic", "physics", "oracle", "semantic")
+ARMS = ("single", "kinematic", "physics", "strict", "oracle", "semantic")
 ARM_TITLES = {
     "single": "single sample",
     "kinematic": "kinematic best-of-N",
     "physics": "physics best-of-N (S3, paper criterion)",
+    "strict": "physics best-of-N (S3, strict criterion)",
     "oracle": "oracle any-of-N upright",
     "semantic": "semantic-aware best-of-N",
 }
@@ -133,6 +136,7 @@ class PromptChoice:
     chosen: dict[str, Outcome | None] = field(default_factory=dict)
     oracle_upright: bool = False
     oracle_tracked: bool = False
+    oracle_tracked_strict: bool = False
 
 
 def choose(prompt: Prompt, pool: str, retargeters: Sequence[str], normalizer: RiskNormalizer,
@@ -149,8 +153,10 @@ def choose(prompt: Prompt, pool: str, retargeters: Sequence[str], normalizer: Ri
     choice.chosen["single"] = first_sample(result.outcomes, order)
     choice.chosen["kinematic"] = kinematic_best(result.outcomes, normalizer, order)
     choice.chosen["physics"] = result.chosen
+    choice.chosen["strict"] = select(outcomes, retargeters=order, criterion="strict").chosen
     choice.oracle_upright = any(o.upright for o in outcomes)
     choice.oracle_tracked = any(o.tracked for o in outcomes)
+    choice.oracle_tracked_strict = any(o.tracked_strict for o in outcomes)
     if distances is not None:
         by_key = {(s, r): d for (src, pid, s, r), d in distances.items()
                   if src == prompt.source and pid == prompt.prompt_id}
@@ -188,15 +194,17 @@ def rate(flags: Sequence[bool]) -> Rate:
 @dataclass(frozen=True)
 class ArmSummary:
     """One arm over a set of prompts. gates: (PASS, CAUTION, REJECT, nothing chosen) counts of
-    the chosen clips; mean_e: rad, over the chosen clips with a finite e (NaN if none). The
-    oracle chooses no clip: gates and mean_e are None, upright / tracked say whether any sample
-    was."""
+    the chosen clips (under the paper's gate); mean_e: rad, over the chosen clips with a finite
+    e (NaN if none); tracked_strict: the chosen clip met the strict criterion. The oracle
+    chooses no clip: gates and mean_e are None, upright / tracked / tracked_strict say whether
+    any sample was."""
 
     arm: str
     upright: Rate
     tracked: Rate
     gates: tuple[int, int, int, int] | None
     mean_e: float | None
+    tracked_strict: Rate = Rate(0, 0)
 
 
 def chosen_upright(choice: PromptChoice, arm: str) -> bool:
@@ -211,7 +219,8 @@ def summarize(choices: Sequence[PromptChoice], arm: str) -> ArmSummary:
     """``arm`` over ``choices`` (one per prompt)."""
     if arm == "oracle":
         return ArmSummary(arm, rate([c.oracle_upright for c in choices]),
-                          rate([c.oracle_tracked for c in choices]), None, None)
+                          rate([c.oracle_tracked for c in choices]), None, None,
+                          rate([c.oracle_tracked_strict for c in choices]))
     picked = [c.chosen.get(arm) for c in choices]
     gates = [0, 0, 0, 0]
     for o in picked:
@@ -220,4 +229,5 @@ def summarize(choices: Sequence[PromptChoice], arm: str) -> ArmSummary:
               if o is not None and not o.error and math.isfinite(o.tracking_error)]
     return ArmSummary(arm, rate([o is not None and o.upright for o in picked]),
                       rate([o is not None and o.tracked for o in picked]), tuple(gates),
-                      float(np.mean(errors)) if errors else math.nan)
+                      float(np.mean(errors)) if errors else math.nan,
+                      rate([o is not None and o.tracked_strict for o in picked]))

@@ -184,7 +184,7 @@ def _header(evals, retargeters, semantic: SemanticDistances, parquet: bool) -> l
 def _arm_line(ev: SourceEvaluation, pool: str, summary: ArmSummary) -> list[str]:
     g = summary.gates
     return [ev.source, pool, ARM_TITLES[summary.arm], summary.upright.text(),
-            summary.tracked.text(),
+            summary.tracked.text(), summary.tracked_strict.text(),
             *(("-",) * 4 if g is None else tuple(str(x) for x in g)), _fmt(summary.mean_e)]
 
 
@@ -192,13 +192,15 @@ def _arms_section(evals) -> list[str]:
     lines = _section("Arms",
                      "Upright: the executed clip did not fall; tracked: it also followed the "
                      "reference within the paper's tracking bounds (the oracle: any sample "
-                     "was). PASS / CAUTION / REJECT: the hardware gate of the executed clip; "
-                     "none: the arm executes nothing (every sample REJECT). e: rad, mean joint "
-                     "tracking error of the executed clips.")
+                     "was); strict: it also kept the base within the strict criterion's "
+                     "position and heading bounds. PASS / CAUTION / REJECT: the paper's "
+                     "hardware gate of the executed clip; none: the arm executes nothing "
+                     "(every sample REJECT under its criterion). e: rad, mean joint tracking "
+                     "error of the executed clips.")
     body = [_arm_line(ev, pool, s) for ev in evals for pool, arms in ev.summaries.items()
             for s in arms.values()]
-    return lines + _table(("source", "pool", "arm", "upright", "tracked", "PASS", "CAUTION",
-                           "REJECT", "none", "e [rad]"), body)
+    return lines + _table(("source", "pool", "arm", "upright", "tracked", "strict", "PASS",
+                           "CAUTION", "REJECT", "none", "e [rad]"), body)
 
 
 def _agreement_section(evals) -> list[str]:
