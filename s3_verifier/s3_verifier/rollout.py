@@ -27,7 +27,7 @@ import numpy as np
 
 from s3 import criteria
 from s3.g1_model import G1Model
-from s3.pd_control import PDCommand, pd_torque
+from s3.pd_control import PDCommand, pd_torque, step_under_pd
 from s3.robot_reference import RobotReference
 from s3.stance_blend import (MAX_CLOCK_LAG_SECONDS, ExecutedTimeline, held_to,
                              with_stance_blends)
@@ -91,6 +91,9 @@ def rollout_batch(g1: G1Model, policy: Policy, references: list[RobotReference],
         yaw = 2.0 * np.arctan2(r.base_quat[0, 3], r.base_quat[0, 0])
         g1.reset_to_stance(d, pelvis_xy=(float(r.base_pos[0, 0]), float(r.base_pos[0, 1])), yaw=yaw)
         datas.append(d)
+    # The joint state and actuator views of each robot, taken once (index runs as slices).
+    views = ([(d.qpos[q_at], d.qvel[v_at], d.ctrl[u_at]) for d in datas]
+             if all(isinstance(x, slice) for x in (q_at, v_at, u_at)) else None)
     policy.reset(refs)
     b = len(refs)
     frames = np.array([r.num_frames for r in refs])
@@ -131,9 +134,12 @@ def rollout_batch(g1: G1Model, policy: Policy, references: list[RobotReference],
             d = datas[i]
             cmd = PDCommand(q_target=command.q_target[i], dq_target=command.dq_target[i],
                             tau_ff=command.tau_ff[i], kp=command.kp[i], kd=command.kd[i])
-            for _ in range(substeps):
-                d.ctrl[u_at] = pd_torque(cmd, d.qpos[q_at], d.qvel[v_at])
-                mujoco.mj_step(g1.model, d)
+            if views is not None:
+                step_under_pd(g1.model, d, cmd, substeps, *views[i])
+            else:
+                for _ in range(substeps):
+                    d.ctrl[u_at] = pd_torque(cmd, d.qpos[q_at], d.qvel[v_at])
+                    mujoco.mj_step(g1.model, d)
             if not np.isfinite(d.qpos).all():
                 active[i] = False
                 length[i] = k + 1
