@@ -59,10 +59,13 @@ class RolloutResult:
     lag_bound_hit: bool = False
 
 
-def _state(g1: G1Model, datas: list[mujoco.MjData]) -> RobotState:
-    qpos = np.stack([d.qpos for d in datas])
-    qvel = np.stack([d.qvel for d in datas])
-    return RobotState(q=qpos[:, g1.qpos_adr], dq=qvel[:, g1.dof_adr], base_pos=qpos[:, 0:3],
+def _state(datas: list[mujoco.MjData], q_at: slice | np.ndarray,
+           v_at: slice | np.ndarray) -> RobotState:
+    """The robots' states this tick: copies of their ``qpos`` / ``qvel`` rows, the joint parts
+    at ``q_at`` / ``v_at`` (G1Model.qpos_adr / dof_adr, as ``_as_slice`` gives them)."""
+    qpos = np.array([d.qpos for d in datas])
+    qvel = np.array([d.qvel for d in datas])
+    return RobotState(q=qpos[:, q_at], dq=qvel[:, v_at], base_pos=qpos[:, 0:3],
                       base_quat=qpos[:, 3:7], base_lin_vel=qvel[:, 0:3],
                       gyro=qvel[:, 3:6])  # free-joint angular velocity is in the body frame
 
@@ -96,41 +99,49 @@ def rollout_batch(g1: G1Model, policy: Policy, references: list[RobotReference],
              if all(isinstance(x, slice) for x in (q_at, v_at, u_at)) else None)
     policy.reset(refs)
     b = len(refs)
-    frames = np.array([r.num_frames for r in refs])
-    bound = frames + np.array([int(round(MAX_CLOCK_LAG_SECONDS * r.fps)) for r in refs])
+    # Per-robot bookkeeping as Python lists: the batch is small, and numpy's per-call cost at
+    # every tick was a tenth of a rollout's CPU.
+    frames = [r.num_frames for r in refs]
+    bound = [n + int(round(MAX_CLOCK_LAG_SECONDS * r.fps)) for n, r in zip(frames, refs)]
     q_log = [np.zeros((n, 29)) for n in bound]
     qd_log = [np.zeros((n, 29)) for n in bound]
     pos_log = [np.zeros((n, 3)) for n in bound]
     quat_log = [np.zeros((n, 4)) for n in bound]
-    length = bound.copy()
-    lag = np.zeros(b, dtype=np.int64)
-    bound_hit = np.zeros(b, dtype=bool)
-    active = np.ones(b, dtype=bool)
-    for k in range(int(bound.max()) + 1):
-        for i in np.flatnonzero(active):
+    length = list(bound)
+    lag = [0] * b
+    bound_hit = [False] * b
+    active = [True] * b
+    cos_fall_tilt = float(np.cos(criteria.FALL_TILT))
+    for k in range(max(bound) + 1):
+        for i in range(b):
             # Tick k would track frame k - lag: past the last one, the clock has finished.
-            if k - lag[i] >= frames[i] or k >= bound[i]:
+            if active[i] and (k - lag[i] >= frames[i] or k >= bound[i]):
                 active[i] = False
                 length[i] = k
                 bound_hit[i] = k - lag[i] < frames[i]
-        if not active.any():
+        if not any(active):
             break
-        state = _state(g1, datas)
+        state = _state(datas, q_at, v_at)
         # Up-axis z component of each pelvis quaternion: cos(tilt) = 1 - 2 (x^2 + y^2).
         quat = state.base_quat
-        cos_tilt = 1.0 - 2.0 * (quat[:, 1] ** 2 + quat[:, 2] ** 2)
-        for i in np.flatnonzero(active):
+        cos_tilt = (1.0 - 2.0 * (quat[:, 1] ** 2 + quat[:, 2] ** 2)).tolist()
+        height = state.base_pos[:, 2].tolist()
+        for i in range(b):
+            if not active[i]:
+                continue
             q_log[i][k], qd_log[i][k] = state.q[i], state.dq[i]
             pos_log[i][k], quat_log[i][k] = state.base_pos[i], state.base_quat[i]
-            if stop_after_fall and (state.base_pos[i, 2] < criteria.FALL_PELVIS_HEIGHT or
-                                    cos_tilt[i] < np.cos(criteria.FALL_TILT)):
+            if stop_after_fall and (height[i] < criteria.FALL_PELVIS_HEIGHT or
+                                    cos_tilt[i] < cos_fall_tilt):
                 active[i] = False
                 length[i] = k + 1
-        if not active.any():
+        if not any(active):
             break
         command = policy.act(state, np.full(b, k, dtype=np.int64))
-        lag = np.asarray(policy.reference_lag(b), dtype=np.int64)
-        for i in np.flatnonzero(active):
+        lag = np.asarray(policy.reference_lag(b), dtype=np.int64).tolist()
+        for i in range(b):
+            if not active[i]:
+                continue
             d = datas[i]
             cmd = PDCommand(q_target=command.q_target[i], dq_target=command.dq_target[i],
                             tau_ff=command.tau_ff[i], kp=command.kp[i], kd=command.kd[i])
