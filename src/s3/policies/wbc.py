@@ -619,8 +619,8 @@ class WBCPolicy(Policy):
         b = len(self._robots)
         q_t = np.zeros((b, 29))
         dq_t = np.zeros((b, 29))
-        kp = np.tile(self._kp_pd, (b, 1))
-        kd = np.tile(self._kd_pd, (b, 1))
+        kp = np.array([self._kp_pd] * b)    # (np.tile's wrapper costs more at b = 1)
+        kd = np.array([self._kd_pd] * b)
         tau = np.zeros((b, 29))
         for i, rob in enumerate(self._robots):
             # The reference clock pauses while a lift-off is held back (see ``max_pause``).
@@ -956,7 +956,7 @@ class WBCPolicy(Policy):
             # Both feet stay on their current footholds over the window (standing, arm motions,
             # squats): the CoP is their centre and the bounded DCM sits on it.
             centre = 0.5 * (self._sole_centre(0) + self._sole_centre(1))
-            return centre, centre, np.broadcast_to(centre, (n, 2))
+            return centre, centre, centre[None, :].repeat(n, axis=0)   # (broadcast_to: 10 us)
         # The window's frames, held on the last frame past the clip's end (a view when inside).
         idx = slice(k, k + n) if k + n <= t else np.minimum(np.arange(k, k + n), t - 1)
         yaw = 2.0 * np.arctan2(rob.ref.base_quat[k, 3], rob.ref.base_quat[k, 0])
