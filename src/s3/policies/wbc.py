@@ -77,10 +77,11 @@ steps) the low-gain PD adds joint stiffness and damping toward the reference, wh
 held torque from drifting the robot away (pure torque held open-loop for 20 ms is less robust).
 
 Rate: 50 Hz, the verifier's control rate (the rollout holds each command for 4 physics steps);
-one QP per robot per tick, ~0.5 ms CPU with its assembly and the plan, of which daqp (its dense
+one QP per robot per tick, ~0.45 ms CPU with its assembly and the plan, of which daqp (its dense
 factorisation of the 67-variable QP) is ~0.1-0.15 ms and MuJoCo's forward pieces ~0.03 ms; a 5 s
-clip (10 s simulated with the stance blends) costs ~0.4-0.5 s CPU, of which the 2000 physics
-steps and the rollout loop are ~0.2 s (``benchmarks/wbc_cpu_bench.py``).
+clip (10 s simulated with the stance blends) costs ~0.35-0.45 s CPU, of which the 2000 physics
+steps with the held PD are ~0.15 s and the rollout's setup and loop ~0.03 s
+(``benchmarks/wbc_cpu_bench.py``).
 """
 
 from __future__ import annotations
