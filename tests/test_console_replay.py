@@ -27,7 +27,7 @@ def test_summary_is_the_replay_reports_table(tmp_path, monkeypatch):
     s = replay_summary(log, clock=lambda: 7.0)
     assert s["columns"] == list(report.CLIP_COLUMNS) and s["error"] == ""
     assert s["rows"][0] == ["a-x", "a person waves", "1 (position_matching)", "DONE", "-",
-                            "0.123", "n/a", "4.0", "n/a"]
+                            "0.123", "n/a", "n/a", "n/a", "n/a", "4.0", "n/a"]
     assert s["request_ids"] == ["a-x", "b-x"] and s["made_at"] == 7.0
     assert s["problems"] == ["b-x: no LowState covers it"]
     assert s["pearson"].startswith("Pearson r (simulated e, executed e): n/a (n = 0")

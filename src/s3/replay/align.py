@@ -13,6 +13,16 @@ bridge's policy tick that tracked frame k. The ticks are found in the recorded /
   changed (torque, speed, gains: the step limit leaves those alone). Ticks start at least 10 ms
   apart, but a loaded bridge publishes them as little as 1 to 3 ms apart (a slow policy call,
   then a quick one), so the time gap alone does not decide.
+- Nor does it decide later than ``MIN_TICK_GAP_NS``: a loaded recorder keeps as few as a third
+  of the 500 Hz LowCmds (best effort), so the recorded continuation of a step-limited target
+  change often comes 5 to 10 ms after its tick, and counting it as a tick put every later frame
+  earlier (a demo log: 150 "ticks" in 2.7 s of robot time where the LowCmds hold 130 torque
+  changes, and the bridge, paced by the robot's clock, ticks every 20 ms of it; the robot then
+  looked 0.36 s late, executed e 0.073 rad against 0.024 with the ticks counted right). So when
+  the policy's commands differ in more than their position targets at most ticks (``wbc``: its
+  feed-forward torques change every tick; ``varies_beyond_targets``), only such a change starts
+  a tick, whatever the gap. A policy holding everything else fixed (tau = 0, constant gains)
+  keeps the gap rule, which a recorder losing LowCmds can still fool.
 - Frame 0 is tracked by the tick in which the clip started: the bridge sends that tick's LowCmd
   and then publishes EXECUTING (``s3_bridge_g1.bridge_node.on_command_tick``), so frame 0 is the
   last tick at or before the EXECUTING status's publish time (plus one command period of slack,
@@ -56,7 +66,8 @@ class Alignment:
 
     tick_ns: (K,) ns publish times of the policy ticks of frames 0..K-1 (K <= num_frames).
     state_index: (K,) index into the LowState stream of each frame's state (-1: none before).
-    rule: "lowcmd ticks" or "50 Hz grid from EXECUTING" (no LowCmd recorded).
+    rule: "lowcmd ticks" (with " (changes beyond the targets)" where only those started a
+        tick, see ``policy_ticks``'s strict) or "50 Hz grid from EXECUTING" (no LowCmd).
     """
 
     tick_ns: np.ndarray
@@ -74,22 +85,40 @@ class Alignment:
 
 def policy_ticks(times_ns: np.ndarray, payloads: list[bytes],
                  new_command: Callable[[int, int], bool] | None = None,
-                 min_gap_ns: int = MIN_TICK_GAP_NS) -> np.ndarray:
+                 min_gap_ns: int = MIN_TICK_GAP_NS, strict: bool = False) -> np.ndarray:
     """(M,) indices of the LowCmds that start a policy tick, of a stream sorted by time: a
     payload differing from its predecessor's, at least ``min_gap_ns`` after the last tick, or
     sooner when ``new_command(previous, i)`` says more than the position targets changed (the
-    step limit changes only those; a policy's new command changes its torques too)."""
+    step limit changes only those; a policy's new command changes its torques too).
+    ``strict``: only a change ``new_command`` confirms starts a tick after the first, however
+    late (for a policy whose every command changes more than its targets)."""
+    if strict and new_command is None:
+        raise ValueError("strict tick detection needs new_command")
     ticks: list[int] = []
     last = None
     for i, data in enumerate(payloads):
         if i > 0 and data == payloads[i - 1]:
             continue
-        if last is not None and times_ns[i] - times_ns[last] < min_gap_ns and (
+        if last is not None and (strict or times_ns[i] - times_ns[last] < min_gap_ns) and (
                 new_command is None or not new_command(i - 1, i)):
             continue
         ticks.append(i)
         last = i
     return np.asarray(ticks, dtype=np.int64)
+
+
+def varies_beyond_targets(times_ns: np.ndarray, payloads: list[bytes],
+                          new_command: Callable[[int, int], bool], fps: float) -> bool:
+    """Whether a LowCmd stream sorted by time changes more than its position targets at least
+    at half the policy ticks its span holds at ``fps`` (``new_command`` as in ``policy_ticks``,
+    asked of consecutive recorded payloads that differ): then the policy's commands do at every
+    tick, and a change of the targets alone is the step limit's continuation."""
+    if len(payloads) < 2:
+        return False
+    changes = sum(1 for i in range(1, len(payloads))
+                  if payloads[i] != payloads[i - 1] and new_command(i - 1, i))
+    ticks_spanned = (int(times_ns[-1]) - int(times_ns[0])) / 1e9 * fps
+    return changes >= max(1.0, 0.5 * ticks_spanned)
 
 
 def to_recorder_clock(publish_ns: np.ndarray, log_ns: np.ndarray) -> np.ndarray:
@@ -118,15 +147,19 @@ def align_clip(executing_ns: int, end_ns: int, num_frames: int, fps: float,
     window = (lowcmd_ns >= executing_ns - int(1e9)) & (lowcmd_ns <= end_ns)
     idx = np.flatnonzero(window)
     ticks_ns = np.zeros(0, dtype=np.int64)
+    strict = False
     if idx.size:
         local_new = None if new_command is None else (
             lambda a, b: new_command(int(idx[a]), int(idx[b])))
-        local = policy_ticks(lowcmd_ns[idx], [lowcmd_payloads[i] for i in idx], local_new)
+        local_ns, local_payloads = lowcmd_ns[idx], [lowcmd_payloads[i] for i in idx]
+        strict = local_new is not None and varies_beyond_targets(local_ns, local_payloads,
+                                                                  local_new, fps)
+        local = policy_ticks(local_ns, local_payloads, local_new, strict=strict)
         ticks_ns = lowcmd_ns[idx][local]
     start = np.flatnonzero(ticks_ns <= executing_ns + COMMAND_PERIOD_NS)
     if start.size:
         tick_ns = ticks_ns[start[-1]:start[-1] + num_frames]
-        rule = "lowcmd ticks"
+        rule = "lowcmd ticks" + (" (changes beyond the targets)" if strict else "")
     else:
         period = int(round(1e9 / fps))
         tick_ns = executing_ns + period * np.arange(num_frames, dtype=np.int64)

@@ -61,23 +61,28 @@ def run(args: list[str]) -> int:
         return 1
     print(f"Replay of {log}: {len(result.clips)} executed clip(s)\n")
     print(f"{'request':<14} {'candidate':<16} {'state':<10} {'frames':>9} {'sim e':>7} "
-          f"{'exec e':>7} {'sim tilt':>9} {'exec tilt':>9}  prompt")
+          f"{'exec e':>7} {'lag s':>6} {'e@lag':>7} {'lost s':>6} {'sim tilt':>9} "
+          f"{'exec tilt':>9}  prompt")
     for c in result.clips:
         frames = f"{c.alignment.frames_found}/{c.alignment.num_frames}" if c.alignment else "-"
+        lost = f"{'-':>6}" if c.robot == "real" else _num(c.sim_time_lost_s(), 6, 2)
         print(f"{c.request_id:<14} {f'{c.candidate_index} ({c.retargeter})':<16} {c.state:<10} "
               f"{frames:>9} {_num(c.sim_tracking_error)} {_num(c.exec_tracking_error)} "
+              f"{_num(c.lag_s, 6, 2)} {_num(c.e_at_lag)} {lost} "
               f"{_deg(c.sim_max_tilt)} {_deg(c.exec_max_tilt)}  {c.prompt}")
         if c.problem:
             print(f"{'':<14} ! {c.problem}")
-    print(f"\ne in rad, tilt in deg. Pearson r (simulated e, executed e): {result.pearson.text()}")
+    print(f"\ne in rad, tilt in deg; lag s: the best-fit lag of the executed joints, e@lag: e "
+          "there; lost s: simulated time the sim fell behind the wall clock during the clip")
+    print(f"Pearson r (simulated e, executed e): {result.pearson.text()}")
     if result.auroc is not None:
         print(f"AUROC of simulated max tilt for instability: {result.auroc.text()}")
     print(f"report: {report}")
     return 0
 
 
-def _num(v: float) -> str:
-    return f"{v:7.3f}" if math.isfinite(v) else f"{'n/a':>7}"
+def _num(v: float, width: int = 7, digits: int = 3) -> str:
+    return f"{v:{width}.{digits}f}" if math.isfinite(v) else f"{'n/a':>{width}}"
 
 
 def _deg(v: float) -> str:

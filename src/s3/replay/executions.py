@@ -4,13 +4,15 @@ recorded robot did (see ``s3.replay.align`` for how the two are put side by side
 From the log: /s3/execution (the bridge's EXECUTING and terminal statuses), /s3/clip (the
 verified clip, without blends), /s3/selection (the outcomes table: the verifier's tracking
 error and max tilt of the chosen candidate), /s3/requests (the prompt), /lowcmd (the policy
-ticks) and /lowstate (joints and IMU).
+ticks), /lowstate (joints and IMU) and /s3/bridge/state (whether the robot is the simulated
+G1, whose LowState.tick is simulated time).
 """
 
 from __future__ import annotations
 
 import math
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -24,12 +26,14 @@ from s3.record.bag_reader import RecordedMessage
 from s3.replay.align import (STALE_STATE_NS, Alignment, ExecutedMetrics, align_clip,
                              executed_metrics, to_recorder_clock)
 from s3.replay.decode import ReplayDecodeError, SchemaDecoder, clip_reference, lowstate_arrays
+from s3.replay.lag import LagFit, best_lag, frames_ahead_of_robot, time_lost
 from s3.robot_reference import RobotReference
 from s3.stance_blend import with_stance_blends
 
 EXECUTING, DONE, FAILED, CANCELLED = 5, 10, 11, 12
 TERMINAL = {DONE: "DONE", FAILED: "FAILED", CANCELLED: "CANCELLED"}
-TOPICS = ("/s3/execution", "/s3/clip", "/s3/selection", "/s3/requests", "/lowcmd", "/lowstate")
+TOPICS = ("/s3/execution", "/s3/clip", "/s3/selection", "/s3/requests", "/lowcmd", "/lowstate",
+          "/s3/bridge/state")
 
 
 class ReplayError(S3Error):
@@ -56,6 +60,8 @@ class ExecutedClip:
     sim_gate: int
     phase: np.ndarray
     fps: float = 50.0
+    robot: str = ""
+    """"sim" or "real" (the bridge's state before the clip), "" when the log does not say."""
     alignment: Alignment | None = None
     executed: ExecutedMetrics | None = None
     stale_frames: int = 0
@@ -68,6 +74,39 @@ class ExecutedClip:
     reference: RobotReference | None = None
     """Timeline frames measured (those with a fresh recorded LowState); times_s,
     robot_times_s and executed.frame_error are per measured frame."""
+    lag: LagFit | None = None
+    """The best-fit lag of the executed joints behind their frames (``s3.replay.lag``), over
+    the frames e is measured on."""
+
+    def e_frames(self) -> np.ndarray:
+        """(K,) bool, the measured frames e is taken over: the clip's, or all if none ran."""
+        clip = self.phase[self.frames] == 1
+        return clip if clip.any() else np.ones(self.frames.size, dtype=bool)
+
+    @property
+    def lag_s(self) -> float:
+        return self.lag.seconds(self.fps) if self.lag else math.nan
+
+    @property
+    def e_at_lag(self) -> float:
+        return self.lag.error if self.lag else math.nan
+
+    def sim_time_lost_s(self) -> float:
+        """s of wall time the robot's clock (LowState.tick) did not advance over the clip's
+        measured frames: what a simulated G1 lost falling behind real time (its slips); NaN
+        with fewer than 2 frames."""
+        keep = self.e_frames()
+        if keep.sum() < 2:
+            return math.nan
+        return time_lost(self.times_s[keep], self.robot_times_s[keep])
+
+    def frames_ahead_s(self) -> float:
+        """s the clip's frames ran ahead of the robot's clock (frames / fps minus robot time):
+        ~0 when each frame got the 20 ms the verifier gave it."""
+        keep = self.e_frames()
+        if keep.sum() < 2:
+            return math.nan
+        return frames_ahead_of_robot(self.frames[keep], self.robot_times_s[keep], self.fps)
 
     def robot_ms_per_frame(self) -> float:
         """ms of the robot's own clock (LowState.tick) per frame, median: 20 when robot and
@@ -137,6 +176,8 @@ def read_executions(path: Path, g1: G1Model | None = None) -> list[ExecutedClip]
     selections = {s.request_id: s for s in (decoder.decode(m) for m in topics["/s3/selection"])}
     prompts = {r.request_id: r.text for r in (decoder.decode(m) for m in topics["/s3/requests"])}
     clips = [(m.log_time_ns, m) for m in topics["/s3/clip"]]  # selector: received before use
+    robots = [(m.publish_time_ns + bridge_shift, decoder.decode(m).robot)
+              for m in topics["/s3/bridge/state"]]
     lowcmd_payloads = [m.data for m in lowcmd]
     log_end = max([m.log_time_ns for msgs in topics.values() for m in msgs[-1:]], default=0)
 
@@ -157,7 +198,9 @@ def read_executions(path: Path, g1: G1Model | None = None) -> list[ExecutedClip]
             state=TERMINAL[end[1].state] if end else "no end recorded",
             message=end[1].message if end else "", executing_ns=t_exec,
             end_ns=end[0] if end else log_end, sim_tracking_error=math.nan,
-            sim_max_tilt=math.nan, sim_gate=-1, phase=np.zeros(0, dtype=np.int64))
+            sim_max_tilt=math.nan, sim_gate=-1, phase=np.zeros(0, dtype=np.int64),
+            robot=next((r for t, r in reversed(robots) if t <= t_exec),
+                       robots[0][1] if robots else ""))
         executed.append(item)
         clip = _streamed_clip(decoded_clips, rid, t_exec, selection)
         if clip is None:
@@ -201,12 +244,26 @@ def _non_q_fields(decoder: SchemaDecoder, message: RecordedMessage) -> list[tupl
     return [(m.mode, m.dq, m.tau, m.kp, m.kd) for m in decoder.decode(message).motor_cmd]
 
 
+def _cached_non_q(decoder: SchemaDecoder,
+                  lowcmd: list[RecordedMessage]) -> Callable[[int], list[tuple]]:
+    """``_non_q_fields`` of LowCmd i, each decoded once (tick detection asks of most twice)."""
+    cache: dict[int, list[tuple]] = {}
+
+    def fields(i: int) -> list[tuple]:
+        if i not in cache:
+            cache[i] = _non_q_fields(decoder, lowcmd[i])
+        return cache[i]
+    return fields
+
+
 def _measure(item: ExecutedClip, q_ref: np.ndarray, fps: float, lowcmd_ns: np.ndarray,
              lowcmd: list[RecordedMessage], lowcmd_payloads: list[bytes],
              lowstate: list[RecordedMessage],
              lowstate_ns: np.ndarray, decoder: SchemaDecoder) -> None:
+    fields = _cached_non_q(decoder, lowcmd)
+
     def new_command(i: int, j: int) -> bool:
-        return _non_q_fields(decoder, lowcmd[i]) != _non_q_fields(decoder, lowcmd[j])
+        return fields(i) != fields(j)
 
     alignment = align_clip(item.executing_ns, item.end_ns, q_ref.shape[0], fps, lowcmd_ns,
                            lowcmd_payloads, lowstate_ns, new_command)
@@ -234,3 +291,4 @@ def _measure(item: ExecutedClip, q_ref: np.ndarray, fps: float, lowcmd_ns: np.nd
     item.times_s = (alignment.tick_ns[frames] - alignment.tick_ns[0]) / 1e9
     robot_ms = np.array([s.tick for s in states], dtype=np.float64)
     item.robot_times_s = (robot_ms - robot_ms[0]) / 1e3
+    item.lag = best_lag(q, q_ref, frames, item.e_frames())

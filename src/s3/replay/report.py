@@ -15,6 +15,7 @@ import yaml
 from s3 import stats
 from s3.errors import S3Error
 from s3.replay.executions import ExecutedClip, read_executions
+from s3.replay.lag import frame_error_at
 
 MIN_CLIPS_FOR_R = 3
 """Pearson r of fewer pairs says nothing (2 points always lie on a line): reported n/a."""
@@ -125,15 +126,21 @@ def _fmt(value: float, digits: int = 3) -> str:
 
 
 CLIP_COLUMNS = ("request", "prompt", "candidate", "state", "frames", "sim e (rad)",
-                "executed e (rad)", "sim max tilt (deg)", "executed max tilt (deg)")
-"""The per-clip table's columns (the Markdown report's and the operator console's)."""
+                "executed e (rad)", "best lag (s)", "e at best lag (rad)", "sim time lost (s)",
+                "sim max tilt (deg)", "executed max tilt (deg)")
+"""The per-clip table's columns (the Markdown report's and the operator console's). Best lag:
+how late the executed joints ran behind their frames where e is least (``s3.replay.lag``);
+sim time lost: wall time the simulated G1's clock did not advance during the clip (its slips
+under load; "-" for a real robot, whose LowState.tick unit is undocumented)."""
 
 
 def clip_cells(c: ExecutedClip) -> list[str]:
     """One clip's row of the per-clip table, in ``CLIP_COLUMNS`` order."""
     frames = f"{c.alignment.frames_found}/{c.alignment.num_frames}" if c.alignment else "-"
+    lost = "-" if c.robot == "real" else _fmt(c.sim_time_lost_s(), 2)
     return [c.request_id, c.prompt, f"{c.candidate_index} ({c.retargeter})", c.state, frames,
-            _fmt(c.sim_tracking_error), _fmt(c.exec_tracking_error),
+            _fmt(c.sim_tracking_error), _fmt(c.exec_tracking_error), _fmt(c.lag_s, 2),
+            _fmt(c.e_at_lag), lost,
             _fmt(math.degrees(c.sim_max_tilt), 1), _fmt(math.degrees(c.exec_max_tilt), 1)]
 
 
@@ -192,6 +199,10 @@ def plot_frame_errors(result: Replay, path: Path) -> Path:
                        label=f"simulated e {c.sim_tracking_error:.3f}")
         ax.axhline(c.exec_tracking_error, color="tab:blue", ls=":", lw=1,
                    label=f"executed e {c.exec_tracking_error:.3f}")
+        if c.lag is not None and c.lag.ticks != 0 and c.reference is not None:
+            shifted = frame_error_at(c.executed_q, c.reference.joint_pos, c.frames, c.lag.ticks)
+            ax.plot(t, shifted, lw=1, color="tab:green", alpha=0.8,
+                    label=f"executed at best lag {c.lag_s:.2f} s (e {c.e_at_lag:.3f})")
         ax.set_title(f"{c.request_id}: {c.prompt}", fontsize=9)
         ax.set_ylabel("|q - q_ref| [rad]")
         ax.legend(fontsize=7, loc="upper right")
@@ -200,6 +211,19 @@ def plot_frame_errors(result: Replay, path: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _clock_note(c: ExecutedClip) -> str:
+    """Over the clip's frames: the robot's time lost against the wall and the frames' against
+    the robot's clock, then the best lag."""
+    lag = "n/a" if c.lag is None else (
+        f"best lag {c.lag.ticks} tick(s) ({c.lag_s:.2f} s): e {c.lag.error:.3f} rad there, "
+        f"{c.lag.error_at_zero:.3f} at zero lag")
+    if c.robot == "real":
+        return lag
+    return (f"over the clip the robot's clock lost {_fmt(c.sim_time_lost_s(), 3)} s to the "
+            f"wall clock and the frames ran {_fmt(c.frames_ahead_s(), 3)} s ahead of the "
+            f"robot's clock (negative: behind, the bridge's ticks late), {lag}")
 
 
 def write_report(result: Replay, out: Path) -> Path:
@@ -214,7 +238,11 @@ def write_report(result: Replay, out: Path) -> Path:
              "chosen candidate (the selection's outcomes table). Executed: the recorded LowState "
              "against the streamed clip with its stance blends, aligned per policy tick "
              "(s3.replay.align) and measured as s3.criteria does: e = mean |q - q_ref| over the "
-             "29 joints and the clip frames, max tilt over every frame.", "",
+             "29 joints and the clip frames, max tilt over every frame. Best lag: the shift "
+             "of the reference (policy ticks, shown in s) that minimises executed e, and e at "
+             "it: a robot that tracks well but late has a small e at its lag. Sim time lost: "
+             "wall time the simulated G1's clock (LowState.tick) did not advance during the "
+             "clip, its physics having fallen behind real time on a loaded host.", "",
              *clip_table(result), "",
              f"- Pearson r (simulated e, executed e): {result.pearson.text()}"]
     if result.auroc is not None:
@@ -229,7 +257,8 @@ def write_report(result: Replay, out: Path) -> Path:
                          f"tick interval median {np.median(dt):.1f} ms, max {dt.max():.1f} ms, "
                          f"robot clock per frame median {c.robot_ms_per_frame():.1f} ms "
                          f"(verified at {1e3 / c.fps:.0f}), "
-                         f"{c.stale_frames} frame(s) without a LowState in the last 50 ms"
+                         f"{c.stale_frames} frame(s) without a LowState in the last 50 ms, "
+                         f"{_clock_note(c)}"
                          + (f"; {c.message}" if c.state != "DONE" and c.message else ""))
         if c.problem:
             notes.append(f"- {c.request_id}: {c.problem}")
