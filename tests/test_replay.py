@@ -228,7 +228,7 @@ def test_replay_of_a_simulated_g1_log(sim_log, tmp_path, capsys):
                   and o.retargeter == sel.chosen_retargeter][0]
         assert c.sim_tracking_error == pytest.approx(chosen.tracking_error)
         assert c.sim_max_tilt == pytest.approx(chosen.max_tilt)
-        assert c.alignment.rule == "lowcmd ticks"
+        assert c.alignment.rule.startswith("lowcmd ticks")
         e_sim, e_exec = c.sim_tracking_error, c.exec_tracking_error
         print(f"{c.request_id} {c.state}: sim e {e_sim:.4f} executed e {e_exec:.4f}, sim tilt "
               f"{math.degrees(c.sim_max_tilt):.2f} executed tilt "

@@ -97,7 +97,8 @@ def test_the_report_table_carries_the_lag_and_the_sim_time_lost():
     c = ExecutedClip(request_id="r1", prompt="waves", candidate_index=0, retargeter="d",
                      policy="wbc", state="DONE", message="", executing_ns=0, end_ns=1,
                      sim_tracking_error=0.016, sim_max_tilt=0.1, sim_gate=0, phase=phase,
-                     robot="sim", frames=frames, times_s=wall, robot_times_s=robot,
+                     robot="sim", frames=frames, times_s=wall, state_times_s=wall,
+                     robot_times_s=robot,
                      executed_q=_delayed(q_ref, 20))
     c.lag = lag.best_lag(c.executed_q, q_ref, frames, c.e_frames())
     row = dict(zip(CLIP_COLUMNS, clip_cells(c)))

@@ -74,6 +74,9 @@ class ExecutedClip:
     reference: RobotReference | None = None
     """Timeline frames measured (those with a fresh recorded LowState); times_s,
     robot_times_s and executed.frame_error are per measured frame."""
+    state_times_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """s, publish time of each measured frame's LowState from the first frame's tick (the
+    robot's wall time beside ``robot_times_s``, its own clock, of the same messages)."""
     lag: LagFit | None = None
     """The best-fit lag of the executed joints behind their frames (``s3.replay.lag``), over
     the frames e is measured on."""
@@ -98,7 +101,7 @@ class ExecutedClip:
         keep = self.e_frames()
         if keep.sum() < 2:
             return math.nan
-        return time_lost(self.times_s[keep], self.robot_times_s[keep])
+        return time_lost(self.state_times_s[keep], self.robot_times_s[keep])
 
     def frames_ahead_s(self) -> float:
         """s the clip's frames ran ahead of the robot's clock (frames / fps minus robot time):
@@ -291,4 +294,5 @@ def _measure(item: ExecutedClip, q_ref: np.ndarray, fps: float, lowcmd_ns: np.nd
     item.times_s = (alignment.tick_ns[frames] - alignment.tick_ns[0]) / 1e9
     robot_ms = np.array([s.tick for s in states], dtype=np.float64)
     item.robot_times_s = (robot_ms - robot_ms[0]) / 1e3
+    item.state_times_s = (lowstate_ns[index[frames]] - alignment.tick_ns[0]) / 1e9
     item.lag = best_lag(q, q_ref, frames, item.e_frames())
