@@ -223,7 +223,8 @@ def _clock_note(c: ExecutedClip) -> str:
         return lag
     return (f"over the clip the robot's clock lost {_fmt(c.sim_time_lost_s(), 3)} s to the "
             f"wall clock and the frames ran {_fmt(c.frames_ahead_s(), 3)} s ahead of the "
-            f"robot's clock (negative: behind, the bridge's ticks late), {lag}")
+            f"robot's clock (negative: behind, ticks the bridge ran late or the log lost; "
+            f"positive: more ticks counted than the robot's time holds), {lag}")
 
 
 def write_report(result: Replay, out: Path) -> Path:
