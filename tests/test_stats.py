@@ -90,3 +90,14 @@ def test_pearson_r_and_auroc_by_hand():
     # Positives 0.9, 0.5 against negatives 0.5, 0.6: 2 pairs ordered, one tie (a half), of 4.
     assert auroc([1, 0, 1, 0], [0.9, 0.5, 0.5, 0.6]) == pytest.approx(0.625)
     assert auroc([1, 1, 0, 0], [0.1, 0.2, 0.3, 0.4]) == 0.0
+
+
+@pytest.mark.parametrize("trials", [1, 3, 7, 24, 34, 204])
+def test_wilson_bounds_are_exact_at_none_and_all(trials):
+    # Rounding once put the upper bound at N of N a hair below 1 (below p itself), and a
+    # figure's error bar went negative.
+    assert wilson_interval(trials, trials)[1] == 1.0
+    assert wilson_interval(0, trials)[0] == 0.0
+    for k in range(trials + 1):
+        lo, hi = wilson_interval(k, trials)
+        assert lo <= k / trials <= hi

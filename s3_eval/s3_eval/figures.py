@@ -15,7 +15,7 @@ from s3_eval.arms import ARM_TITLES, Rate  # noqa: E402
 from s3_eval.curves import CurvePoint  # noqa: E402
 
 ARM_COLOURS = {"single": "#9e9e9e", "kinematic": "#e69f00", "physics": "#0072b2",
-               "oracle": "#009e73", "semantic": "#cc79a7"}
+               "strict": "#56b4e9", "oracle": "#009e73", "semantic": "#cc79a7"}
 
 
 def _band(ax, xs, rates: Sequence[Rate], colour: str, label: str, style: str = "-o",
@@ -83,7 +83,7 @@ def category_figure(rates: Mapping[str, Mapping[str, Rate]], path: Path, title: 
         lo = np.array([rates[c][arm].interval[0] for c in categories])
         hi = np.array([rates[c][arm].interval[1] for c in categories])
         ax.bar(x + (j - (len(arms) - 1) / 2) * width, vals, width,
-               yerr=np.vstack([vals - lo, hi - vals]), capsize=2,
+               yerr=np.clip(np.vstack([vals - lo, hi - vals]), 0.0, None), capsize=2,
                color=ARM_COLOURS.get(arm, None), label=ARM_TITLES.get(arm, arm),
                error_kw={"linewidth": 0.8})
     counts = [next(iter(rates[c].values())).n for c in categories]
