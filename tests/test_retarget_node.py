@@ -1,5 +1,8 @@
 """The retargeter node: one reference per candidate; bad candidates fail alone."""
 
+import itertools
+import time
+
 import numpy as np
 import pytest
 
@@ -26,7 +29,26 @@ def graph():
         cand = node.create_publisher(MotionCandidate, "/s3/candidates", QOS)
         wait_for(node, lambda: prompt.get_subscription_count() > 0 and cand.get_subscription_count() > 0
                  and node.count_publishers("/s3/references") > 0, timeout=30)
+        warm_up(node, prompt, refs)
         yield node, prompt, cand, statuses, refs, out
+
+
+def warm_up(node, prompt, refs, timeout: float = 90.0) -> None:
+    """Send one-candidate prompts until one comes back as a reference: every link of
+    generator -> retargeter -> this client is then matched. Our own matches say nothing of
+    the generator's publisher and the retargeter's subscription, and a message sent before
+    they match is lost (on a loaded host discovery takes seconds: a test once waited 120 s for
+    references of a prompt sent too early)."""
+    deadline = time.monotonic() + timeout
+    for k in itertools.count():
+        rid = f"warm-up-{k}"
+        prompt.publish(PromptRequest(request_id=rid, text="a person waves", num_candidates=1))
+        resend = time.monotonic() + 5.0
+        while time.monotonic() < resend:
+            if any(r.request_id.startswith("warm-up-") for r in refs):
+                return
+            rclpy.spin_once(node, timeout_sec=0.05)
+        assert time.monotonic() < deadline, f"no reference for any warm-up prompt in {timeout} s"
 
 
 def test_each_candidate_gets_a_reference_per_retargeter(graph):
