@@ -18,7 +18,7 @@ from s3.console_queue import (MAX_CANDIDATES, MAX_PROMPT_CHARS, ConsoleInputErro
                               check_prompt, parse_options, table_rows)
 from s3.console_server import run_server
 from s3.outcome import Outcome
-from s3.request_progress import DONE, GENERATING, VERIFYING
+from s3.request_progress import DONE, GENERATING, SELECTING, VERIFYING
 
 
 # --- input checks ----------------------------------------------------------------------------
@@ -76,6 +76,20 @@ def test_queue_follows_a_request_to_its_table():
     assert [r["executable"] for r in snap["rows"]] == [False, True]
     events = [json.loads(line)["event"] for line in q.log_text().splitlines()]
     assert events == ["sent", "ended"]
+
+
+def test_a_terminal_status_before_the_result_does_not_end_the_request():
+    # /s3/status and the action's result travel separately: DONE on the topic first must not
+    # show a finished request without its table (seen in a fresh-clone run of test_console_up).
+    q = ConsoleQueue(clock=lambda: 0.0, wall=lambda: 100.0)
+    view = q.submit("a person waves", 1, 0, "", False)
+    q.on_status(view.request_id, "selector", SELECTING, -1, "")
+    q.on_status(view.request_id, "selector", DONE, -1, "selected candidate 0")
+    snap = q.snapshot()["requests"][0]
+    assert snap["state"] == "selected" and not snap["can_execute"]
+    q.on_result(view.request_id, DONE, "selected", [_outcome(0)], (0, "direction_matching"), "")
+    snap = q.snapshot()["requests"][0]
+    assert snap["state"] == "done" and snap["can_execute"] and len(snap["rows"]) == 1
 
 
 def test_execute_once_and_never_a_stale_or_unfinished_request():

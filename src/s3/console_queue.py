@@ -301,7 +301,12 @@ class ConsoleQueue:
             if view is None or view.finished:
                 return
             view.progress.update(node, state, candidate, message)
-            view.state = STAGE_NAMES.get(view.progress.stage, view.state)
+            stage = STAGE_NAMES.get(view.progress.stage, view.state)
+            # Only the action's result ends a request: it carries the table and the choice. A
+            # terminal status on /s3/status can arrive first, and "done" without its rows
+            # could not be executed.
+            if stage not in TERMINAL.values():
+                view.state = stage
             if candidate < 0 and message:
                 view.message = message
             self._changed()
