@@ -10,7 +10,7 @@ import pytest
 from s3.launcher import NodeSpec
 
 rclpy = pytest.importorskip("rclpy")
-from ros_graph import QOS, running, wait_for  # noqa: E402
+from ros_graph import QOS, running, wait_for, warm_up_pipeline  # noqa: E402
 from s3_msgs.msg import Option, PromptRequest, RequestStatus  # noqa: E402
 
 TERMINAL = (RequestStatus.DONE, RequestStatus.FAILED, RequestStatus.CANCELLED)
@@ -60,6 +60,7 @@ def graph(tmp_path_factory):
         pub = node.create_publisher(PromptRequest, "/s3/prompt", QOS)
         wait_for(node, lambda: pub.get_subscription_count() >= 1
                  and node.count_subscribers("/s3/requests") >= 1, timeout=30)
+        warm_up_pipeline(node, pub, statuses)
         yield node, pub, statuses, out
 
 
@@ -83,7 +84,10 @@ def test_every_adversarial_request_ends_in_exactly_one_terminal_status(graph):
     def terminals(rid):
         return [s for s in statuses if s.request_id == rid and s.state in TERMINAL]
 
-    wait_for(node, lambda: all(terminals(rid) for rid in CASES), timeout=240)
+    wait_for(node, lambda: all(terminals(rid) for rid in CASES), timeout=240,
+             what=lambda: {rid: [(s.node, s.state, s.message) for s in statuses
+                                 if s.request_id == rid]
+                           for rid in CASES if not terminals(rid)})
     end = time.monotonic() + 3.0  # room for a second terminal status, which must not come
     wait_for(node, lambda: time.monotonic() > end)
     for rid, (_, _, _, _, refusal) in CASES.items():

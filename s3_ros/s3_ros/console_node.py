@@ -22,7 +22,8 @@ import argparse
 import asyncio
 import sys
 import threading
-from collections import OrderedDict
+import time
+from collections import OrderedDict, deque
 from pathlib import Path
 
 import rclpy
@@ -47,6 +48,11 @@ from s3_ros.node_runner import LATCHED, RELIABLE
 
 SERVICE_WAIT_S = 2.0
 """How long an operator command waits for its service to appear before it is reported absent."""
+SELECTOR_WAIT_S = 30.0
+"""How long a request waits for the /s3/execute server to be discovered before it is refused:
+right after ./s3 up starts, discovery on a loaded host takes seconds."""
+OUTBOX_PERIOD_S = 0.1
+"""How often requests waiting for the selector are looked at."""
 PARAMETER_SOURCES = {"mcap": ("recorder", "output"), "session_dir": ("selector", "session_dir")}
 """What the page shows of the session, read from these nodes' parameters."""
 KEPT_REQUESTS = 20
@@ -82,6 +88,11 @@ class ConsoleNode(Node):
         self.replay_lock = threading.Lock()
         self.replaying = False
         self.create_timer(REPLAY_PERIOD_S, self.replay_if_due)
+        # (request, when it was handed over): sent from the executor's thread, which owns the
+        # action client, once the server is discovered
+        self.outbox: deque[tuple[RequestView, float]] = deque()
+        self.outbox_lock = threading.Lock()
+        self.create_timer(OUTBOX_PERIOD_S, self.flush_outbox)
 
     # --- what the graph tells ------------------------------------------------------------
 
@@ -184,11 +195,30 @@ class ConsoleNode(Node):
     # --- what the operator asks ------------------------------------------------------------
 
     def send(self, view: RequestView) -> None:
-        """Send ``view`` as an /s3/execute goal; progress and result go to the queue."""
-        if not self.action.wait_for_server(timeout_sec=SERVICE_WAIT_S):
-            self.queue.on_refused(view.request_id, "no selector serves /s3/execute: is the "
-                                  "graph running (./s3 up)?")
-            return
+        """Hand ``view`` over to be sent as an /s3/execute goal (any thread, never blocks);
+        progress and result go to the queue."""
+        with self.outbox_lock:
+            self.outbox.append((view, time.monotonic()))
+
+    def flush_outbox(self) -> None:
+        """Send the requests handed over, in order, once a selector serves /s3/execute; refuse
+        those that waited :data:`SELECTOR_WAIT_S` for one."""
+        with self.outbox_lock:
+            if not self.outbox:
+                return
+            ready = self.action.server_is_ready()
+            now = time.monotonic()
+            due = [v for v, t in self.outbox if ready or now - t >= SELECTOR_WAIT_S]
+            self.outbox = deque((v, t) for v, t in self.outbox
+                                if not (ready or now - t >= SELECTOR_WAIT_S))
+        for view in due:
+            if ready:
+                self._send_goal(view)
+            else:
+                self.queue.on_refused(view.request_id, f"no selector serves /s3/execute after "
+                                      f"{SELECTOR_WAIT_S:g} s: is the graph running (./s3 up)?")
+
+    def _send_goal(self, view: RequestView) -> None:
         goal = ExecutePrompt.Goal(request=PromptRequest(
             request_id=view.request_id, text=view.text, num_candidates=view.n, seed=view.seed,
             execute=view.execute, options=[Option(key=k, value=v) for k, v in view.options.items()]))
