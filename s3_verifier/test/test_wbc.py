@@ -164,12 +164,16 @@ def test_real_capture_walks_on_upright(g1, clip):
     assert res.verdict.upright
 
 
-@pytest.mark.xfail(strict=True, reason=(
+_BEHIND_07_01 = (
     "known limit (issue 13): 07_01 (1 m/s): the reference's pelvis goes from rest to 1.2 m/s "
     "at the clip's first frame (standing blend-in); the robot is 0.20 m behind at its first "
     "touchdown and its steps land short of the reference's, the base error reaches 1.09 m "
-    "(it stays upright); " + _FALLS_16_27))
-@pytest.mark.parametrize("clip", ["07_01", "16_27"])
+    "(it stays upright)")
+
+
+@pytest.mark.parametrize("clip", [
+    pytest.param("07_01", marks=pytest.mark.xfail(strict=True, reason=_BEHIND_07_01)),
+    pytest.param("16_27", marks=pytest.mark.xfail(strict=True, reason=_FALLS_16_27))])
 def test_real_capture_walks_near_the_reference(g1, clip):
     res = rollout_batch(g1, WBCPolicy(g1), [_capture(g1, clip)])[0]
     assert res.verdict.upright

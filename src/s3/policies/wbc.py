@@ -350,6 +350,21 @@ class _Robot:
     offset: np.ndarray = field(default_factory=lambda: np.zeros((2, 2)))  # m, planned - ref foothold
 
 
+@dataclass
+class _Tick:
+    """What one control tick reads of a robot's simulation state (world frame)."""
+
+    qvel: np.ndarray         # (nv,) generalised velocity (MuJoCo's: base linear, gyro, joints)
+    h: np.ndarray            # (nv,) bias forces (Coriolis, centrifugal, gravity)
+    foot_pos: np.ndarray     # (2, 3) m, foot body origins
+    world: np.ndarray        # (2, 9, 3) m, per foot: sole corners, QP contact points, sole centre
+    touching: list[bool]     # per foot, on the floor (``_touching``)
+    com: np.ndarray          # (3,) m, whole-body CoM
+    vcom: np.ndarray         # (3,) m/s, its velocity
+    omega: float             # 1/s, LIPM frequency of the CoM height (above z = 0)
+    rot_pelvis: np.ndarray   # (3, 3) pelvis orientation (world from body)
+
+
 def _hull(pts: np.ndarray) -> np.ndarray:
     """Counter-clockwise convex hull (monotone chain) of (n, 2) points."""
     p = sorted(map(tuple, pts))
@@ -664,8 +679,28 @@ class WBCPolicy(Policy):
         mujoco.mj_fullM(m, d, self._M)
 
     def _solve(self, rob: _Robot, state: RobotState, i: int, k: int) -> np.ndarray | None:
-        g1, m, d, cfg, kin = self.g1, self.g1.model, rob.data, self.config, rob.kin
-        nv = m.nv
+        """(29,) N m, the QP's joint torques for robot ``i`` at reference frame ``k``; None when
+        the QP has no solution."""
+        tick = self._read(rob, state, i)
+        stance, held_target = self._stance_feet(rob, tick, k)
+        base_shift = self._base_shift(rob, tick, state, i, k, stance)
+        for s in (0, 1):
+            if rob.was_stance[s] and not stance[s]:   # lift-off: where the foot left from
+                rob.lift_pos[s] = tick.foot_pos[s, :2]
+                rob.lift_frame[s] = k
+            rob.was_stance[s] = stance[s]
+        plan = self._plan(rob, rob.data, k, stance, tick.omega) if self.config.planner else None
+        # The weighted tasks, stacked: rows of J (task Jacobians), a (desired accelerations) and
+        # w (weights); the cost is sum_rows w (J qdd - a)^2, assembled in one product.
+        r, nc, support = self._foot_tasks(rob, tick, k, stance, plan, base_shift)
+        r = self._com_task(rob, tick, k, r, support, plan, base_shift, held_target)
+        r = self._pelvis_task(rob, tick, k, r)
+        return self._qp_torque(rob, tick, state, i, k, r, nc)
+
+    def _read(self, rob: _Robot, state: RobotState, i: int) -> _Tick:
+        """Robot ``i``'s state copied into its ``MjData`` and what the tasks read of it; the
+        joint-space inertia goes to ``self._M``, the CoM Jacobian to ``self._jcom``."""
+        g1, m, d = self.g1, self.g1.model, rob.data
         d.qpos[0:3] = state.base_pos[i]
         d.qpos[3:7] = state.base_quat[i]
         d.qpos[7:] = state.q[i]
@@ -673,28 +708,29 @@ class WBCPolicy(Policy):
         d.qvel[3:6] = state.gyro[i]
         d.qvel[6:] = state.dq[i]
         self._forward(d)
-        M = self._M
-        h = d.qfrc_bias.copy()
-        qvel = d.qvel.copy()
-        # Both feet's sole corners, QP contact points and sole centre, world frame, (2, 9, 3).
         xpos, xmat = d.xpos, d.xmat     # (each access of MjData's arrays makes a new view)
         foot_pos = xpos[self._foot_ids]
         world = foot_pos[:, None, :] + self._foot_pts @ xmat[self._foot_ids].reshape(2, 3, 3).transpose(0, 2, 1)
         self._world = world
+        qvel = d.qvel.copy()
+        com = d.subtree_com[g1.pelvis_id].copy()
+        mujoco.mj_jacSubtreeCom(m, d, self._jcom, g1.pelvis_id)
+        return _Tick(qvel=qvel, h=d.qfrc_bias.copy(), foot_pos=foot_pos, world=world,
+                     touching=self._touching(d, world), com=com, vcom=self._jcom @ qvel,
+                     omega=np.sqrt(9.81 / max(float(com[2]), 0.3)),
+                     rot_pelvis=xmat[g1.pelvis_id].reshape(3, 3))
 
-        touching = self._touching(d, world)
+    def _stance_feet(self, rob: _Robot, tick: _Tick, k: int) -> tuple[list[bool], np.ndarray | None]:
+        """Per foot, whether it is a stance foot this tick (scheduled and touching, or kept down
+        while the other is due but has not landed), and the CoM target (2,) m while the older
+        design's lift-off gate holds a foot (else None). The gate keeps a foot the schedule
+        releases planted while the CoM is not yet over the other foot, so the robot never lifts
+        a foot it is leaning on; it pauses the reference clock (``max_pause``)."""
+        g1, d, cfg, kin = self.g1, rob.data, self.config, rob.kin
+        touching = tick.touching
         stance = [bool(kin.contact[k, s]) and touching[s] for s in (0, 1)]
         held = False
         held_target = None   # while a lift-off is held: centre of the other foot's gate region
-        # Lift-off gate: a foot the schedule releases stays planted while the CoM is not yet
-        # over the other (stance) foot, so the robot never lifts a foot it is leaning on.
-        com = d.subtree_com[g1.pelvis_id].copy()
-        com_xy = com[:2].copy()
-        jcom = self._jcom
-        mujoco.mj_jacSubtreeCom(m, d, jcom, g1.pelvis_id)
-        vcom = jcom @ qvel
-        omega_pre = np.sqrt(9.81 / max(float(com[2]), 0.3))
-        rot_pelvis = xmat[g1.pelvis_id].reshape(3, 3)
         for s in (0, 1):
             if kin.contact[k, s]:
                 rob.released[s] = False
@@ -713,7 +749,7 @@ class WBCPolicy(Policy):
             pts = (d.xpos[body] + self._gate_pts[o] @ d.xmat[body].reshape(3, 3).T)[:, :2]
             lo, hi = pts.min(axis=0), pts.max(axis=0)
             # Capturable on the other foot: its DCM lies within that foot's CoP region.
-            xi = com_xy + vcom[:2] / omega_pre
+            xi = tick.com[:2] + tick.vcom[:2] / tick.omega
             tol = cfg.liftoff_com_tolerance
             outside = bool(np.any(xi < lo - tol) or np.any(xi > hi + tol))
             if outside and rob.paused < cfg.max_pause * rob.ref.fps:
@@ -727,37 +763,40 @@ class WBCPolicy(Policy):
             rob.paused += 1
         else:
             rob.paused = 0
+        return stance, held_target
 
-        # The weighted tasks, stacked: rows of J (task Jacobians), a (desired accelerations) and
-        # w (weights); the cost is sum_rows w (J qdd - a)^2, assembled in one product below.
+    def _base_shift(self, rob: _Robot, tick: _Tick, state: RobotState, i: int, k: int,
+                    stance: list[bool]) -> np.ndarray | None:
+        """(2,) m, the reference -> actual horizontal offset the older design moves its targets
+        by: from the stance feet (the pelvis in flight). None where the planner does not use it."""
+        if self.config.planner and (stance[0] or stance[1]):
+            return None
+        kin = rob.kin
+        shifts = [tick.foot_pos[s, :2] - kin.foot_pos[k, s, :2] for s in (0, 1) if stance[s]]
+        return (np.mean(shifts, axis=0) if shifts
+                else state.base_pos[i, :2] - rob.ref.base_pos[k, :2])
+
+    def _foot_tasks(self, rob: _Robot, tick: _Tick, k: int, stance: list[bool],
+                    plan: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
+                    base_shift: np.ndarray | None) -> tuple[int, int, list[np.ndarray]]:
+        """The feet's task rows from row 0: a stance foot held still (its four QP contact points'
+        Jacobians into ``self._contact_jac``), a swing foot tracking its target pose. Returns
+        the next free row, the number of contact points and each stance foot's points (4, 3) m."""
+        g1, m, d, cfg, kin = self.g1, self.g1.model, rob.data, self.config, rob.kin
         J, a, w = self._task_jac, self._task_acc, self._task_w
-        r = 0
-        # Feet: stance (zero acceleration) or swing (pose tracking); contact Jacobians.
-        # Reference -> actual horizontal offset: from the stance feet (the pelvis in flight).
         jc = self._contact_jac       # (3 nc, nv) point Jacobians of the stance contact points
-        nc = 0
+        xi_now = tick.com[:2] + tick.vcom[:2] / tick.omega
+        r = nc = 0
         support: list[np.ndarray] = []
-        base_shift = None
-        if not cfg.planner or not (stance[0] or stance[1]):   # (the planner does not use it)
-            shifts = [foot_pos[s, :2] - kin.foot_pos[k, s, :2] for s in (0, 1) if stance[s]]
-            base_shift = (np.mean(shifts, axis=0) if shifts
-                          else state.base_pos[i, :2] - rob.ref.base_pos[k, :2])
-        for s in (0, 1):
-            if rob.was_stance[s] and not stance[s]:   # lift-off: where the foot left from
-                rob.lift_pos[s] = foot_pos[s, :2]
-                rob.lift_frame[s] = k
-            rob.was_stance[s] = stance[s]
-        xi_now = com_xy + vcom[:2] / omega_pre
-        plan = self._plan(rob, d, k, stance, omega_pre) if cfg.planner else None
         for s in (0, 1):
             body = g1.foot_ids[s]
             jp, jr, jf = J[r:r + 3], J[r + 3:r + 6], J[r:r + 6]
             mujoco.mj_jacBody(m, d, jp, jr, body)
-            vf = jf @ qvel
+            vf = jf @ tick.qvel
             if stance[s]:
                 a[r:r + 6] = -cfg.kd_stance * vf
                 w[r:r + 6] = cfg.w_stance
-                pts = world[s, 4:8]
+                pts = tick.world[s, 4:8]
                 for c in range(4):
                     mujoco.mj_jac(m, d, jc[3 * nc:3 * nc + 3], None, pts[c], body)
                     nc += 1
@@ -765,23 +804,29 @@ class WBCPolicy(Policy):
             else:
                 v_des = kin.foot_vel[k, s].copy()
                 if cfg.planner:
-                    p_des = self._planned_swing(rob, d, s, k, stance, xi_now, omega_pre, rot_pelvis,
-                                                plan, v_des)
+                    p_des = self._planned_swing(rob, d, s, k, stance, xi_now, tick.omega,
+                                                tick.rot_pelvis, plan, v_des)
                 else:
-                    p_des = self._capture_swing(rob, d, s, k, stance, base_shift, com_xy,
-                                                vcom, omega_pre, rot_pelvis)
-                if kin.contact[k, s] and not touching[s]:
+                    p_des = self._capture_swing(rob, d, s, k, stance, base_shift, tick.com[:2],
+                                                tick.vcom, tick.omega, tick.rot_pelvis)
+                if kin.contact[k, s] and not tick.touching[s]:
                     # Due to land but not down yet: reach for the floor.
                     p_des[2] -= cfg.landing_depth
                     v_des[2] = min(v_des[2], -cfg.landing_speed)
-                rot = xmat[body].reshape(3, 3)
+                rot = d.xmat[body].reshape(3, 3)
                 e_rot = _rotation_vector(kin.foot_rot[k, s] @ rot.T)
-                a[r:r + 3] = cfg.kp_swing * (p_des - foot_pos[s]) + cfg.kd_swing * (v_des - vf[:3])
+                a[r:r + 3] = cfg.kp_swing * (p_des - tick.foot_pos[s]) + cfg.kd_swing * (v_des - vf[:3])
                 a[r + 3:r + 6] = cfg.kp_swing * e_rot - cfg.kd_swing * vf[3:]
                 w[r:r + 6] = cfg.w_swing
             r += 6
+        return r, nc, support
 
-        # Centre of mass.
+    def _com_task(self, rob: _Robot, tick: _Tick, k: int, r: int, support: list[np.ndarray],
+                  plan: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
+                  base_shift: np.ndarray | None, held_target: np.ndarray | None) -> int:
+        """The CoM's task rows at row ``r``: its height from the reference, its horizontal
+        acceleration from the DCM law (the CoP clamped into the support); returns the next row."""
+        cfg, kin, com, vcom, world = self.config, rob.kin, tick.com, tick.vcom, tick.world
         com_des = kin.com[k].copy()
         com_des[2] -= kin.floor[k] if cfg.planner else kin.ground
         if support:
@@ -826,22 +871,31 @@ class WBCPolicy(Policy):
                 lo, hi = box_lo + cfg.cop_margin, box_hi - cfg.cop_margin
                 cop = np.minimum(np.maximum(cop, np.minimum(lo, hi)), np.maximum(lo, hi))
             acc_com[:2] = omega ** 2 * (com[:2] - cop)
-        J[r:r + 3] = jcom
-        a[r:r + 3] = acc_com
-        w[r:r + 3] = self._w_com
-        r += 3
+        self._task_jac[r:r + 3] = self._jcom
+        self._task_acc[r:r + 3] = acc_com
+        self._task_w[r:r + 3] = self._w_com
+        return r + 3
 
-        # Pelvis orientation.
-        jr = J[r:r + 3]
-        mujoco.mj_jacBody(m, d, self._jp, jr, g1.pelvis_id)
-        e_p = _rotation_vector(kin.base_rot[k] @ rot_pelvis.T)
-        a[r:r + 3] = cfg.kp_pelvis * e_p - cfg.kd_pelvis * (jr @ qvel)
-        w[r:r + 3] = cfg.w_pelvis
-        r += 3
+    def _pelvis_task(self, rob: _Robot, tick: _Tick, k: int, r: int) -> int:
+        """The pelvis orientation's task rows at row ``r``; returns the next row."""
+        cfg = self.config
+        jr = self._task_jac[r:r + 3]
+        mujoco.mj_jacBody(self.g1.model, rob.data, self._jp, jr, self.g1.pelvis_id)
+        e_p = _rotation_vector(rob.kin.base_rot[k] @ tick.rot_pelvis.T)
+        self._task_acc[r:r + 3] = cfg.kp_pelvis * e_p - cfg.kd_pelvis * (jr @ tick.qvel)
+        self._task_w[r:r + 3] = cfg.w_pelvis
+        return r + 3
 
-        jt, wa = J[:r], w[:r]
+    def _qp_torque(self, rob: _Robot, tick: _Tick, state: RobotState, i: int, k: int, r: int,
+                   nc: int) -> np.ndarray | None:
+        """Solve the QP over joint accelerations and friction-pyramid contact forces (the ``r``
+        task rows, joint tracking and the regulariser as cost; the floating base's dynamics as
+        equality, the effort limits as bounds): (29,) N m joint torques, None without a solution."""
+        cfg, kin, nv = self.config, rob.kin, self.g1.model.nv
+        M, h, jc = self._M, tick.h, self._contact_jac
+        jt, wa = self._task_jac[:r], self._task_w[:r]
         hq = jt.T @ (wa[:, None] * jt)
-        gq = -(jt.T @ (wa * a[:r]))
+        gq = -(jt.T @ (wa * self._task_acc[:r]))
         # Joint tracking (actuated coordinates) and the acceleration regulariser: diagonal.
         q_ref, dq_ref = rob.ref.joint_pos[k], rob.ref.joint_vel[k]
         acc_j = (cfg.kp_joint * (q_ref - state.q[i]) + cfg.kd_joint * (dq_ref - state.dq[i])
