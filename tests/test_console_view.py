@@ -50,3 +50,23 @@ def test_decimate_merges_close_vertices_and_drops_collapsed_faces():
     v2, f2 = decimate(v, f, cell_m=0.01)
     assert len(v2) == 4 and len(f2) == 2  # the sliver collapsed, the repeated face is one
     assert np.allclose(np.sort(np.linalg.norm(v2[f2].reshape(-1, 3), axis=1))[-1], np.hypot(0.1, 0.1))
+
+
+def test_the_view_plays_the_reference_the_rollout_tracked(g1):
+    # The rollout starts with the stance blend-in: the view's reference must too, or it plays
+    # the clip seconds ahead of the robot and the curves show errors the verdict never saw.
+    from helpers.reference_suite import wave
+    from s3.console_view import executed_reference
+    from s3.policies.wbc import WBCPolicy
+    from s3_verifier.rollout import rollout_batch
+
+    ref = wave(g1, both=False, seconds=2.0)
+    res = rollout_batch(g1, WBCPolicy(g1), [ref])[0]
+    shown = executed_reference(ref, g1)
+    assert len(shown.joint_pos) == len(res.timeline.reference.joint_pos) > ref.num_frames
+    sim = Trajectory(res.achieved_q, res.achieved_base_pos, res.achieved_base_quat, ref.fps)
+    _, base, joints = tracking_curves(shown, sim)
+    clip = res.timeline.clip_frames()[:len(joints)]
+    # The curve's mean over the clip frames is the verdict's e (mean |q_sim - q_ref|).
+    assert joints[clip].mean() == pytest.approx(res.verdict.tracking_error, rel=1e-6)
+    assert base.max() < 0.1  # a wave in place: the base stays put

@@ -67,7 +67,8 @@ class ConsoleNode(Node):
         super().__init__("console")
         self.queue = queue
         self.view = view
-        # request id -> {(candidate, retargeter): Trajectory}, for the 3D view
+        # request id -> {(candidate, retargeter): RobotReference / Trajectory of its
+        # rollout}, for the 3D view
         self.references: OrderedDict[str, dict] = OrderedDict()
         self.rollouts: OrderedDict[str, dict] = OrderedDict()
         self.trajectories_asked = False
@@ -107,9 +108,8 @@ class ConsoleNode(Node):
                              clips_refused=int(msg.clips_refused))
 
     def on_reference(self, msg: RobotReference) -> None:
-        from s3.console_view import reference_trajectory
         self._keep(self.references, msg.request_id, (int(msg.candidate_index), msg.retargeter),
-                   reference_trajectory(reference_from_message(msg)))
+                   reference_from_message(msg))
 
     def on_outcome(self, msg: RolloutOutcome) -> None:
         from s3.console_view import Trajectory
@@ -135,7 +135,9 @@ class ConsoleNode(Node):
             raise ConsoleInputError(f"no reference of candidate {candidate} / {retargeter} of "
                                     f"request {request_id[:40]} was received")
         sim = self.rollouts.get(request_id, {}).get(key)
-        self.view.show(f"{request_id} candidate {candidate} / {retargeter}", ref, sim)
+        from s3.console_view import executed_reference
+        self.view.show(f"{request_id} candidate {candidate} / {retargeter}",
+                       executed_reference(ref, self.view.g1), sim)
         return (f"showing candidate {candidate} / {retargeter}"
                 + ("" if sim is not None else " (no simulated trajectory was carried)"))
 

@@ -19,6 +19,7 @@ import viser
 
 from s3.g1_model import G1Model
 from s3.robot_reference import RobotReference
+from s3.stance_blend import with_stance_blends
 
 SIDE_BY_SIDE_M = 1.0
 """y offset of the rollout beside the reference."""
@@ -41,8 +42,11 @@ class Trajectory:
     fps: float
 
 
-def reference_trajectory(ref: RobotReference) -> Trajectory:
-    return Trajectory(ref.joint_pos, ref.base_pos, ref.base_quat, ref.fps)
+def executed_reference(ref: RobotReference, g1: G1Model) -> Trajectory:
+    """``ref`` as the verifier rolls it out and the bridge streams it, with its stance blends
+    (``s3.stance_blend``): its frame k is the one the rollout's frame k tracked."""
+    timeline = with_stance_blends(ref, g1).reference
+    return Trajectory(timeline.joint_pos, timeline.base_pos, timeline.base_quat, timeline.fps)
 
 
 def tracking_curves(ref: Trajectory, sim: Trajectory) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
