@@ -52,15 +52,19 @@ async def _session(url: str, deadline: float) -> dict:
     raise AssertionError("the page did not serve a session in time")
 
 
-def _interrupt(proc: subprocess.Popen) -> int:
-    """Ctrl-C to the process group (the console and the ./s3 up it started); the exit code."""
+def _interrupt(proc: subprocess.Popen, lines: list[str]) -> int:
+    """Ctrl-C to the process group (the console and the ./s3 up it started); the exit code.
+    Fails naming the processes still running and the last output when they do not stop."""
     if proc.poll() is None:
         os.killpg(proc.pid, signal.SIGINT)
     try:
         return proc.wait(90)
     except subprocess.TimeoutExpired:
+        left = subprocess.run(["ps", "-o", "pid,stat,etime,args", "-g", str(proc.pid)],
+                              capture_output=True, text=True).stdout
         os.killpg(proc.pid, signal.SIGKILL)
-        raise
+        raise AssertionError(f"./s3 console did not stop within 90 s of Ctrl-C; still "
+                             f"running:\n{left}\nlast output:\n{''.join(lines)[-4000:]}") from None
 
 
 def test_s3_console_starts_the_graph_and_serves_a_session_on_the_sim(tmp_path):
@@ -93,7 +97,7 @@ def test_s3_console_starts_the_graph_and_serves_a_session_on_the_sim(tmp_path):
         assert state["session"]["mcap"].startswith(str(tmp_path / "rec"))
         assert _up_health() is not None  # the graph the console started
     finally:
-        _interrupt(proc)
+        _interrupt(proc, lines)
         reader.join(5)
     text = "".join(lines)
     assert "stopped on request" in text, text[-4000:]
