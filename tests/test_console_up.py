@@ -52,22 +52,35 @@ async def _session(url: str, deadline: float) -> dict:
     raise AssertionError("the page did not serve a session in time")
 
 
-def _interrupt(proc: subprocess.Popen, lines: list[str]) -> int:
-    """Ctrl-C to the process group (the console and the ./s3 up it started); the exit code.
-    Fails naming the processes still running and the last output when they do not stop."""
+def _interrupt(proc: subprocess.Popen, lines: list[str], how: str) -> int:
+    """Stop ``./s3 console``: ``ctrl-c`` is SIGINT to its process group (the console and the
+    ./s3 up it started, as a terminal sends it), ``sigterm`` is SIGTERM to the command alone
+    (``kill PID``); the exit code. Fails naming the processes still running and the last
+    output when they do not stop."""
     if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGINT)
+        if how == "ctrl-c":
+            os.killpg(proc.pid, signal.SIGINT)
+        else:
+            os.kill(proc.pid, signal.SIGTERM)
     try:
         return proc.wait(90)
     except subprocess.TimeoutExpired:
         left = subprocess.run(["ps", "-o", "pid,stat,etime,args", "-g", str(proc.pid)],
                               capture_output=True, text=True).stdout
         os.killpg(proc.pid, signal.SIGKILL)
-        raise AssertionError(f"./s3 console did not stop within 90 s of Ctrl-C; still "
+        raise AssertionError(f"./s3 console did not stop within 90 s of {how}; still "
                              f"running:\n{left}\nlast output:\n{''.join(lines)[-4000:]}") from None
 
 
-def test_s3_console_starts_the_graph_and_serves_a_session_on_the_sim(tmp_path):
+def _ignoring_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+# "sigterm": started as `nohup ./s3 console &` starts it, SIGINT ignored (inherited by every
+# child), and stopped with kill: the console and its graph still stop (two fresh-clone suite
+# runs launched in the background once left the console serving after Ctrl-C).
+@pytest.mark.parametrize("how", ["ctrl-c", "sigterm"])
+def test_s3_console_starts_the_graph_and_serves_a_session_on_the_sim(tmp_path, how):
     if _up_health() is not None:
         pytest.skip("a ./s3 up of this checkout runs already (another session's test?): "
                     "./s3 console would use it instead of starting one")
@@ -78,7 +91,8 @@ def test_s3_console_starts_the_graph_and_serves_a_session_on_the_sim(tmp_path):
     proc = subprocess.Popen([str(ROOT / "s3"), "console", "--params", str(params), "--port",
                              str(port), "--view-port", str(_free_port())],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
+                            start_new_session=True,
+                            preexec_fn=_ignoring_sigint if how == "sigterm" else None)
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
     reader.start()
@@ -97,7 +111,7 @@ def test_s3_console_starts_the_graph_and_serves_a_session_on_the_sim(tmp_path):
         assert state["session"]["mcap"].startswith(str(tmp_path / "rec"))
         assert _up_health() is not None  # the graph the console started
     finally:
-        _interrupt(proc, lines)
+        _interrupt(proc, lines, how)
         reader.join(5)
     text = "".join(lines)
     assert "stopped on request" in text, text[-4000:]

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import signal
 import sys
 import threading
 import time
@@ -32,6 +33,7 @@ from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.action import ActionClient
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from s3_msgs.action import ExecutePrompt
 from s3_msgs.msg import BridgeState, Option, PromptRequest, RobotReference, RolloutOutcome
 from s3_msgs.srv import SetArmed
@@ -281,7 +283,12 @@ def main(argv: list[str] | None = None) -> int:
     ros_args = rclpy.utilities.remove_ros_args(["console", *args_all])[1:]
     args = parse_args(ros_args)
     access = Access(args.host, args.token)
-    rclpy.init(args=["console", *args_all])
+    # Ctrl-C and SIGTERM end the page's server (below), whatever this process inherited; the
+    # node is destroyed after it, so rclpy's own handler (which would shut its context down
+    # under the running server) is off.
+    rclpy.init(args=["console", *args_all], signal_handler_options=SignalHandlerOptions.NO)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.default_int_handler)
     queue = ConsoleQueue()
     from s3.console_view import CandidateView
     from s3.g1_model import load_g1
@@ -297,6 +304,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         pass
     finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):  # a second Ctrl-C must not cut this short
+            signal.signal(sig, signal.SIG_IGN)
         executor.shutdown()
         if view is not None:
             view.stop()

@@ -6,6 +6,7 @@ No rclpy here: ROS work happens in the node processes this starts.
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -392,14 +393,46 @@ def cmd_console(args: list[str]) -> int:
     elif _up_health() is None:
         print("./s3 console: no graph runs here; starting ./s3 up", flush=True)
         graph = subprocess.Popen([sys.executable, "-m", "s3.cli", "up", *up_args])
+    # Ctrl-C or SIGTERM stop the console and the graph it started, also when this process was
+    # started with SIGINT ignored (nohup ... &, a background job of a script).
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.default_int_handler)
+    console = subprocess.Popen([sys.executable, "-m", "s3_ros.console_node", *args])
     try:
-        return subprocess.call([sys.executable, "-m", "s3_ros.console_node", *args])
+        return console.wait()
     except KeyboardInterrupt:
         return 130
     finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):  # a second Ctrl-C must not cut the stop short
+            signal.signal(sig, signal.SIG_IGN)
+        _stop_child(console, CONSOLE_STOP_S)
         if graph is not None:
-            graph.send_signal(2)  # SIGINT: ./s3 up stops its nodes
-            graph.wait()
+            _stop_child(graph, GRAPH_STOP_S)
+
+
+CONSOLE_STOP_S = 20.0
+"""How long the console may take to stop after SIGINT before it is killed."""
+GRAPH_STOP_S = 60.0
+"""How long ./s3 up may take to stop its nodes (SIGINT, SIGTERM, SIGKILL, 5 s each) after SIGINT."""
+SIGNAL_REACH_S = 2.0
+"""How long a child has to stop on a Ctrl-C that reached its whole process group before it is
+sent SIGINT itself (a SIGTERM to this process alone reached no child)."""
+
+
+def _stop_child(proc: subprocess.Popen, wait_s: float) -> int:
+    """Stop ``proc``: SIGINT unless it stops by itself within :data:`SIGNAL_REACH_S`, SIGKILL
+    after ``wait_s``; its exit code."""
+    try:
+        return proc.wait(SIGNAL_REACH_S)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGINT)
+    try:
+        return proc.wait(wait_s)
+    except subprocess.TimeoutExpired:
+        print(f"./s3 console: {proc.args[2]} did not stop within {wait_s:g} s of SIGINT; killed",
+              file=sys.stderr, flush=True)
+        proc.kill()
+        return proc.wait()
 
 
 def cmd_eval(args: list[str]) -> int:
