@@ -211,10 +211,10 @@ class ConsoleNode(Node):
             if not self.outbox:
                 return
             ready = self.action.server_is_ready()
-            now = time.monotonic()
-            due = [v for v, t in self.outbox if ready or now - t >= SELECTOR_WAIT_S]
-            self.outbox = deque((v, t) for v, t in self.outbox
-                                if not (ready or now - t >= SELECTOR_WAIT_S))
+            due = []
+            # In arrival order: all of them once a server is there, else the expired head.
+            while self.outbox and (ready or time.monotonic() - self.outbox[0][1] >= SELECTOR_WAIT_S):
+                due.append(self.outbox.popleft()[0])
         for view in due:
             if ready:
                 self._send_goal(view)
