@@ -12,8 +12,8 @@ import statistics
 import time
 from pathlib import Path
 
-from s3_generator.backends import make_backend
-from s3_generator.backends.procedural.text_plan import plan_text
+from s3.generation import make_backend
+from s3.generation.procedural.text_plan import plan_text
 
 PROMPT = "a person walks forward slowly then waves his right hand"  # 10 words
 

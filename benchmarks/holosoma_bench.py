@@ -26,7 +26,7 @@ from s3.render import render_pose_rows, render_travel
 from s3.policies.holosoma_loco import HolosomaLocoPolicy, velocity_reference
 from s3.policies.holosoma_wbt import HolosomaTrackerPolicy
 from s3.policies.wbc import WBCPolicy
-from s3_verifier.rollout import RolloutResult, rollout_batch
+from s3.rollout import RolloutResult, rollout_batch
 
 
 def _dance_row(label: str, res: RolloutResult) -> str:

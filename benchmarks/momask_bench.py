@@ -22,9 +22,9 @@ import numpy as np
 import torch
 
 from s3.humanml3d_features import recover_from_ric
-from s3_generator.momask.foot_ik import refit_many_to_template
-from s3_generator.momask.pipeline import MomaskPipeline, SamplingSettings
-from s3_generator.momask.random_checkpoints import write_checkpoint_tree, write_clip
+from s3.momask.foot_ik import refit_many_to_template
+from s3.momask.pipeline import MomaskPipeline, SamplingSettings
+from s3.momask.random_checkpoints import write_checkpoint_tree, write_clip
 
 PROMPT = "a person walks forward and waves with the right hand"
 N = 8

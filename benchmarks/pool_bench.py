@@ -26,8 +26,8 @@ from s3_msgs.msg import RobotReference as RobotReferenceMsg  # noqa: E402
 
 from s3.g1_model import load_g1  # noqa: E402
 from s3.launcher import Launcher, NodeSpec  # noqa: E402
-from s3_generator.backends import make_backend  # noqa: E402
-from s3_retarget.direction_matching import DirectionMatchingRetargeter  # noqa: E402
+from s3.generation import make_backend  # noqa: E402
+from s3.retarget.direction_matching import DirectionMatchingRetargeter  # noqa: E402
 from s3_ros.convert import reference_to_message  # noqa: E402
 
 QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)

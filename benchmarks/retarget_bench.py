@@ -19,8 +19,8 @@ import numpy as np
 from s3.g1_model import load_g1
 from s3.humanml3d import MotionClip
 
-from s3_generator.backends import make_backend
-from s3_retarget.registry import RETARGETERS, make_retargeter
+from s3.generation import make_backend
+from s3.retarget.registry import RETARGETERS, make_retargeter
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 PROMPTS = ["a person walks forward slowly then turns around", "a person waves with the right hand",

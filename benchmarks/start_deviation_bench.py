@@ -10,7 +10,7 @@ caption of ``benchmarks/captions.txt`` with several seeds, and the real CMU capt
 ../shared/data/cmu when present) it prints the median, quartiles and the fraction at or below
 the gate, the mean per-joint deviation of the first frame (which joints make it), and the
 retargeting fidelity of the whole clips: the mean angle between each source limb segment and
-the robot's (``s3_retarget.quality.limb_direction_errors``, deg), over all frames and over the
+the robot's (``s3.retarget.quality.limb_direction_errors``, deg), over all frames and over the
 "moving" ones only: segments the source points more than ``MOVING`` away from straight down
 (an arm raised, a leg swung or folded), which the stance pull must leave to the source.
 
@@ -34,11 +34,11 @@ from s3.g1_model import load_g1
 from s3 import humanml3d as hm
 from s3.humanml3d import MotionClip
 
-from s3_generator.backends import make_backend
-from s3_retarget.direction_matching import (SEGMENTS, DirectionMatchingConfig,
+from s3.generation import make_backend
+from s3.retarget.direction_matching import (SEGMENTS, DirectionMatchingConfig,
                                             DirectionMatchingRetargeter)
-from s3_retarget.position_matching import PositionMatchingRetargeter
-from s3_retarget.quality import limb_direction_errors, robot_configurations
+from s3.retarget.position_matching import PositionMatchingRetargeter
+from s3.retarget.quality import limb_direction_errors, robot_configurations
 
 HERE = Path(__file__).resolve().parent
 CMU = HERE.parents[1] / "shared" / "data" / "cmu"

@@ -29,9 +29,9 @@ from s3.policies.base import Policy, PolicyError
 from s3.policies.registry import make_policy
 from s3.render import render_travel
 from s3.robot_reference import RobotReference
-from s3_generator.backends import make_backend
-from s3_retarget.registry import make_retargeter
-from s3_verifier.rollout import RolloutResult, rollout_batch
+from s3.generation import make_backend
+from s3.retarget.registry import make_retargeter
+from s3.rollout import RolloutResult, rollout_batch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests" / "helpers"))

@@ -25,7 +25,7 @@ from s3.pd_control import PDCommand, pd_torque
 from s3.robot_reference import RobotReference
 
 from s3.policies.pd import PDPolicy
-from s3_verifier.rollout import rollout_batch
+from s3.rollout import rollout_batch
 
 
 def still_reference(seconds: float = 5.0) -> RobotReference:

@@ -29,7 +29,7 @@ from s3.g1_model import load_g1
 
 from s3.policies.pd import PDPolicy
 from s3.policies.wbc import WBCConfig, WBCPolicy
-from s3_verifier.rollout import rollout_batch
+from s3.rollout import rollout_batch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "helpers"))
 from reference_suite import CMU_CLIPS, cmu_capture, procedural, suite  # noqa: E402

@@ -23,7 +23,7 @@ import numpy as np
 
 from s3.g1_model import load_g1
 from s3.policies.registry import make_policy
-from s3_verifier.rollout import rollout_batch
+from s3.rollout import rollout_batch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from verdict_bench import cmu_references, dance_reference, policies, row, suite  # noqa: E402

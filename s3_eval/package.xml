@@ -7,9 +7,9 @@
   <maintainer email="s3-dev@example.com">S3 developers</maintainer>
   <license>Apache-2.0</license>
 
-  <exec_depend>s3_generator</exec_depend>
-  <exec_depend>s3_retarget</exec_depend>
-  <exec_depend>s3_verifier</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>s3_msgs</exec_depend>
+  <exec_depend>s3_ros</exec_depend>
 
   <export>
     <build_type>ament_python</build_type>

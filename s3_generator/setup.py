@@ -5,8 +5,7 @@ PACKAGE = "s3_generator"
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=[PACKAGE, f"{PACKAGE}.backends", f"{PACKAGE}.backends.procedural",
-              f"{PACKAGE}.momask"],
+    packages=[PACKAGE],
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),

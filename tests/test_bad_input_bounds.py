@@ -9,8 +9,8 @@ import pytest
 from s3 import bounds
 from s3 import humanml3d as hm
 from s3.bounds import OutOfBounds
-from s3_generator.backends import make_backend
-from s3_generator.backends.base import GenerationError
+from s3.generation import make_backend
+from s3.generation.base import GenerationError
 from s3.bounds import text_problem
 from s3_generator.requests import SEED_RANGE, GeneratorLimits, check_request
 
@@ -21,7 +21,7 @@ def walk() -> hm.MotionClip:
 
 
 def test_generated_candidates_and_their_references_are_within_bounds(walk, g1):
-    from s3_retarget.direction_matching import DirectionMatchingRetargeter
+    from s3.retarget.direction_matching import DirectionMatchingRetargeter
     bounds.check_candidate(walk.joints, walk.fps)
     ref = DirectionMatchingRetargeter(g1).retarget(walk)
     bounds.check_reference(ref.base_pos, ref.fps)
@@ -74,7 +74,7 @@ def test_walks_travel_a_long_way_within_the_speed_bound():
 
 
 def test_reference_bounds(walk, g1):
-    from s3_retarget.direction_matching import DirectionMatchingRetargeter
+    from s3.retarget.direction_matching import DirectionMatchingRetargeter
     ref = DirectionMatchingRetargeter(g1).retarget(walk)
     with pytest.raises(OutOfBounds, match="must be 50"):
         bounds.check_reference(ref.base_pos, 0.001)
@@ -91,8 +91,8 @@ def test_reference_bounds(walk, g1):
 
 
 def test_direction_retargeter_names_a_zero_frame_rate(walk, g1):
-    from s3_retarget.base import RetargetError
-    from s3_retarget.direction_matching import DirectionMatchingRetargeter
+    from s3.retarget.base import RetargetError
+    from s3.retarget.direction_matching import DirectionMatchingRetargeter
     with pytest.raises(RetargetError, match="frame rate 0.0 is not positive"):
         DirectionMatchingRetargeter(g1).retarget(hm.MotionClip(joints=walk.joints, fps=0.0))
 

@@ -7,14 +7,14 @@ import threading
 import numpy as np
 import pytest
 
-from s3_generator.backends.base import GenerationError
-from s3_generator.backends.file import MAX_NPY_ELEMENTS, FileBackend
+from s3.generation.base import GenerationError
+from s3.generation.file import MAX_NPY_ELEMENTS, FileBackend
 
 
 def _clip(frames: int = 40) -> np.ndarray:
     """(T, 22, 3) m Y-up (as HumanML3D .npy files are): a procedural squat, padded or cut."""
     from s3 import humanml3d as hm
-    from s3_generator.backends import make_backend
+    from s3.generation import make_backend
     zup = make_backend("procedural").generate("a person squats", 0).joints
     zup = zup[np.minimum(np.arange(frames), zup.shape[0] - 1)]
     to_zup = hm.yup_to_zup(np.eye(3)[None])[0]  # rows: the Y-up axes in Z-up coordinates

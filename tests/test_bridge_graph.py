@@ -56,8 +56,8 @@ EXEC_NAMES = {RequestStatus.EXECUTING: "EXECUTING", RequestStatus.DONE: "DONE",
 @pytest.fixture(scope="module")
 def wave_reference():
     from s3.g1_model import load_g1
-    from s3_generator.backends import make_backend
-    from s3_retarget.direction_matching import DirectionMatchingRetargeter
+    from s3.generation import make_backend
+    from s3.retarget.direction_matching import DirectionMatchingRetargeter
     g1 = load_g1()
     return DirectionMatchingRetargeter(g1).retarget(
         make_backend("procedural").generate("a person waves", 0))

@@ -58,7 +58,7 @@ def test_the_view_plays_the_reference_the_rollout_tracked(g1):
     from helpers.reference_suite import wave
     from s3.console_view import executed_reference
     from s3.policies.wbc import WBCPolicy
-    from s3_verifier.rollout import rollout_batch
+    from s3.rollout import rollout_batch
 
     ref = wave(g1, both=False, seconds=2.0)
     res = rollout_batch(g1, WBCPolicy(g1), [ref])[0]

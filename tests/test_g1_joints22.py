@@ -13,7 +13,7 @@ from s3 import humanml3d_features as F
 from s3.g1_joints22 import KEYPOINT_BODIES, qpos_to_joints22, resample_joints
 from s3.g1_model import G1Model, load_g1
 from s3.t2m_evaluator import motion_features
-from s3_generator.backends import make_backend
+from s3.generation import make_backend
 
 CMU = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "cmu"
 
@@ -80,8 +80,8 @@ def test_resampling_is_linear_in_time():
 def cmu_retargeted(g1):
     if not CMU.is_dir():
         pytest.skip(f"{CMU} is absent (a user's clone has no ../shared test data)")
-    from s3_retarget.position_matching import PositionMatchingRetargeter
-    from s3_retarget.robot_to_human import qpos_from_reference
+    from s3.retarget.position_matching import PositionMatchingRetargeter
+    from s3.retarget.robot_to_human import qpos_from_reference
     retargeter = PositionMatchingRetargeter(g1)
     backend = make_backend("file", root=CMU)
     out = {}

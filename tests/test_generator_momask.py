@@ -15,7 +15,7 @@ from ros_graph import prompt_client, running  # noqa: E402
 from ros_graph import wait_for as spin_until  # noqa: E402
 from s3_msgs.msg import Option, PromptRequest, RequestStatus  # noqa: E402
 
-from s3_generator.momask.random_checkpoints import write_checkpoint_tree, write_clip  # noqa: E402
+from s3.momask.random_checkpoints import write_checkpoint_tree, write_clip  # noqa: E402
 
 LENGTH_FILE = Path("t2m") / "length_estimator" / "model" / "finest.tar"
 

@@ -145,7 +145,7 @@ def test_embedded_reference_stands_on_the_floor(dance, g1):
 
 
 def test_tracker_dances_the_whole_embedded_clip_upright(tracker, dance, g1):
-    from s3_verifier.rollout import rollout_batch
+    from s3.rollout import rollout_batch
     v = rollout_batch(g1, tracker, [dance])[0].verdict
     assert not v.fallen and v.upright
     assert v.tracking_error < 0.13  # measured 0.096 rad
@@ -161,7 +161,7 @@ def loco():
 
 def test_loco_walks_forward_on_command(loco, g1):
     from s3.policies.holosoma_loco import velocity_reference
-    from s3_verifier.rollout import rollout_batch
+    from s3.rollout import rollout_batch
     ref = velocity_reference(0.5, 0.0, 0.0, 10.0, g1.nominal_pelvis_height)
     res = rollout_batch(g1, loco, [ref])[0]
     assert not res.verdict.fallen and res.verdict.upright
@@ -174,7 +174,7 @@ def test_loco_walks_forward_on_command(loco, g1):
 def test_rollouts_do_not_depend_on_batch_composition(loco, tracker, dance, g1):
     from s3.policies.holosoma_loco import velocity_reference
     from s3.robot_reference import RobotReference
-    from s3_verifier.rollout import rollout_batch
+    from s3.rollout import rollout_batch
     walk = velocity_reference(0.5, 0.0, 0.0, 1.0, g1.nominal_pelvis_height)
     turn = velocity_reference(0.0, 0.0, 0.5, 1.0, g1.nominal_pelvis_height)
     alone = rollout_batch(g1, loco, [turn])[0]

@@ -1,8 +1,9 @@
 """Each stage installs and runs alone: no node package imports another, the core has no rclpy.
 
-The evaluation tool ``s3_eval`` composes the stages in-process, so it may import the core and the
-generator, retargeter and verifier packages (and ROS, for ``--graph``), but no other node package;
-nothing imports it: not a node package, not the core (``./s3 eval`` runs it in a subprocess).
+A node package imports the core library (``s3``, where generation, retargeting and the rollout
+live), ``s3_ros`` and the interfaces. The evaluation tool ``s3_eval`` composes the stages
+in-process through the core alone (and ROS, for ``--graph``); nothing imports it: not a node
+package, not the core (``./s3 eval`` runs it in a subprocess).
 """
 
 import ast
@@ -15,7 +16,6 @@ from conftest import ROOT
 NODE_PACKAGES = ("s3_generator", "s3_retarget", "s3_verifier", "s3_selector", "s3_bridge_g1",
                  "s3_recorder")
 TOOL_PACKAGE = "s3_eval"
-TOOL_MAY_IMPORT = {"s3_generator", "s3_retarget", "s3_verifier"}
 
 
 def imported_modules(path: Path) -> set[str]:
@@ -60,10 +60,10 @@ def test_package_manifests_declare_no_other_node_package():
             assert f">{other}<" not in xml, f"{package}/package.xml depends on {other}"
 
 
-def test_the_eval_tool_imports_only_the_core_and_the_three_stages():
+def test_the_eval_tool_imports_no_node_package():
     offenders = []
     for path in sources(ROOT / TOOL_PACKAGE):
-        bad = imported_modules(path) & (set(NODE_PACKAGES) - TOOL_MAY_IMPORT)
+        bad = imported_modules(path) & set(NODE_PACKAGES)
         if bad:
             offenders.append(f"{path.relative_to(ROOT)} imports {sorted(bad)}")
     assert not offenders, "\n".join(offenders)

@@ -73,7 +73,7 @@ def candidate(rid, joints, index=0, num_joints=22):
 
 
 def test_bad_candidates_fail_alone(graph):
-    from s3_generator.backends import make_backend
+    from s3.generation import make_backend
     node, _, cand, statuses, refs, _ = graph
     good = make_backend("procedural").generate("a person squats", 0).joints
     nan = good.copy()
@@ -109,7 +109,7 @@ def failures(statuses, rid):
 
 
 def test_candidates_out_of_bounds_fail_once_per_retargeter_and_the_node_serves_on(graph):
-    from s3_generator.backends import make_backend
+    from s3.generation import make_backend
     node, _, cand, statuses, refs, _ = graph
     good = make_backend("procedural").generate("a person squats", 0).joints
     slow = candidate("rt3", good, 0)
@@ -133,7 +133,7 @@ def test_candidates_out_of_bounds_fail_once_per_retargeter_and_the_node_serves_o
 
 
 def test_parameters_apply_live_or_are_refused(graph):
-    from s3_generator.backends import make_backend
+    from s3.generation import make_backend
     node, _, cand, statuses, refs, _ = graph
     (ok,) = set_parameters(node, "retargeter", max_duration_s=2.0)
     assert ok.successful
@@ -155,7 +155,7 @@ def test_parameters_apply_live_or_are_refused(graph):
 
 def test_degenerate_skeletons_fail_by_name_and_the_next_candidate_is_retargeted(graph):
     from s3 import humanml3d as hm
-    from s3_generator.backends import make_backend
+    from s3.generation import make_backend
     node, _, cand, statuses, refs, _ = graph
     good = make_backend("procedural").generate("a person squats", 0).joints
     spine1 = hm.JOINT_NAMES.index("spine1")

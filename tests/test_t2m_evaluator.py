@@ -16,7 +16,7 @@ from s3.t2m_evaluator import (CHECKPOINT, ENV_VAR, EvaluatorUnavailable, MotionE
                               locate_files, motion_features)
 from s3.t2m_metrics import matching_distances, r_precision
 from s3.t2m_random_files import write_random_evaluator_files
-from s3_generator.backends import make_backend
+from s3.generation import make_backend
 
 PROMPTS = ("a person walks forward", "a person waves", "a person squats", "a person jumps",
            "a person turns around", "a person kicks", "a person stands still",

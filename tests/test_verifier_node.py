@@ -13,8 +13,8 @@ from ros_graph import running, set_parameters, wait_for  # noqa: E402
 from s3_msgs.action import VerifyReference  # noqa: E402
 from s3_msgs.msg import MotionCandidate, RolloutOutcome  # noqa: E402
 
-from s3_generator.backends import make_backend  # noqa: E402
-from s3_retarget.direction_matching import DirectionMatchingRetargeter  # noqa: E402
+from s3.generation import make_backend  # noqa: E402
+from s3.retarget.direction_matching import DirectionMatchingRetargeter  # noqa: E402
 from s3_ros.convert import reference_to_message  # noqa: E402
 
 

@@ -90,10 +90,10 @@ from s3_msgs.msg import MotionCandidate, RequestStatus, RolloutOutcome  # noqa: 
 from s3_msgs.msg import RobotReference as RobotReferenceMsg  # noqa: E402
 
 from s3.policies.pd import PDPolicy  # noqa: E402
-from s3_generator.backends import make_backend  # noqa: E402
-from s3_retarget.direction_matching import DirectionMatchingRetargeter  # noqa: E402
+from s3.generation import make_backend  # noqa: E402
+from s3.retarget.direction_matching import DirectionMatchingRetargeter  # noqa: E402
 from s3_ros.convert import reference_from_message, reference_to_message  # noqa: E402
-from s3_verifier.rollout import rollout_batch  # noqa: E402
+from s3.rollout import rollout_batch  # noqa: E402
 
 DISPATCHER = {"max_batch": 4, "heartbeat_timeout": 3.0, "suspect_retry": 120.0,
               "waiting_status_after": 0.5, "no_verifier_timeout": 3.0}

@@ -1,6 +1,6 @@
 """Plays clips through a deployment policy on the verifier's timeline (pure, no rclpy).
 
-The verifier's rollout (s3_verifier.rollout) executes ``with_stance_blends(clip, g1, blend_in,
+The verifier's rollout (s3.rollout) executes ``with_stance_blends(clip, g1, blend_in,
 blend_out)`` at 50 Hz: policy tick k is given timeline frame k, and a policy whose reference
 clock lags (``Policy.reference_lag``) is given frames past the timeline's end until its clock
 has reached the end, for at most ``s3.stance_blend.MAX_CLOCK_LAG_SECONDS``. The player does

@@ -181,7 +181,7 @@ class Rig:
 
 
 def test_player_reproduces_the_verifier_rollout(g1):
-    from s3_verifier.rollout import rollout_batch
+    from s3.rollout import rollout_batch
     ref = wave(g1)
     expected = rollout_batch(g1, make_policy("wbc", g1=g1), [ref])[0]
     sim = SimulatedG1(g1, band=False)
@@ -213,7 +213,7 @@ def test_player_reproduces_the_verifier_rollout(g1):
 
 
 def test_arm_stream_and_end_standing_with_the_verifier_tracking(g1):
-    from s3_verifier.rollout import rollout_batch
+    from s3.rollout import rollout_batch
     ref = wave(g1)
     expected = rollout_batch(g1, make_policy("wbc", g1=g1), [ref])[0].verdict
     rig = Rig(g1)
@@ -679,7 +679,7 @@ def _execute_logging_policy_ticks(rig, ref):
 
 
 def test_robot_clock_paces_the_clip_by_the_robots_time_as_the_verifier(g1):
-    from s3_verifier.rollout import rollout_batch
+    from s3.rollout import rollout_batch
     ref = wave(g1)
     expected = rollout_batch(g1, make_policy("wbc", g1=g1), [ref])[0]
     rig = Rig(g1, clock="robot", lowstate_every=7)  # the robot's clock: 5 ms per 7 ms of wall
@@ -706,7 +706,7 @@ def test_robot_clock_paces_the_clip_by_the_robots_time_as_the_verifier(g1):
 
 
 def test_wall_clock_paces_the_clip_by_the_wall_as_before(g1):
-    from s3_verifier.rollout import rollout_batch
+    from s3.rollout import rollout_batch
     ref = wave(g1)
     expected = rollout_batch(g1, make_policy("wbc", g1=g1), [ref])[0]
     rig = Rig(g1, clock="wall", lowstate_every=7)
@@ -784,7 +784,7 @@ def _play_to_the_end(g1, policy, ref):
 
 
 def test_player_runs_a_lagging_clock_to_the_end_as_the_rollout_did(g1):
-    from s3_verifier.rollout import rollout_batch
+    from s3.rollout import rollout_batch
     ref = wave(g1)
     judged_policy = PausingPolicy(40)
     judged = rollout_batch(g1, judged_policy, [ref], stop_after_fall=False)[0]

@@ -20,7 +20,7 @@ import os
 import threading
 import time
 from collections import deque
-from collections.abc import Iterator
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -38,7 +38,7 @@ from s3.robot_reference import RobotReference
 from s3.stance_blend import ExecutedTimeline, held_to, with_stance_blends
 
 from s3_ros.convert import outcome_from_message, reference_to_message
-from s3_verifier.verifier_node import ACTION_PREFIX, ACTION_SUFFIX
+from s3_ros.verifier_actions import action_name, verifier_id_of
 
 DISCOVERY_TIMEOUT_S = 30.0
 """s to wait for a first verifier on the domain."""
@@ -91,7 +91,7 @@ class VerifierPool:
         while True:
             with self.lock:
                 names = sorted(n for n, _ in get_action_names_and_types(self.node)
-                               if n.startswith(ACTION_PREFIX) and n.endswith(ACTION_SUFFIX))
+                               if verifier_id_of(n) is not None)
                 for name in names:
                     if name not in self.clients:
                         self.clients[name] = ActionClient(self.node, VerifyReference, name)
@@ -100,9 +100,8 @@ class VerifierPool:
                 return ready
             if time.monotonic() > deadline:
                 raise S3Error(f"no verifier on ROS domain {os.environ.get('ROS_DOMAIN_ID', '0')} "
-                              f"after {timeout:g} s (looked for actions {ACTION_PREFIX}<id>"
-                              f"{ACTION_SUFFIX}); start the graph (./s3 up) or run without "
-                              "--graph")
+                              f"after {timeout:g} s (looked for actions {action_name('<id>')}); start "
+                              "the graph (./s3 up) or run without --graph")
             time.sleep(0.1)
 
     def rollouts(self, g1, refs: list[RobotReference]) -> list[GraphResult]:
@@ -175,22 +174,23 @@ def _message(ref: RobotReference, index: int, count: int):
     return reference_to_message(ref, cand)
 
 
-def graph_units(todo, config, workers: int = 1) -> Iterator[list]:
-    """The samples of each unit, rolled out on the graph's verifier pool.
+def graph_units(prepared_units: Iterable[list], finish_unit: Callable[[list, Callable], list],
+                policy: str) -> Iterator[list]:
+    """The samples of each prepared unit, its references rolled out under ``policy`` on the
+    graph's verifier pool by ``finish_unit(pending, rollouts)``.
 
-    Units are generated and retargeted over ``workers`` local processes while earlier units
-    are out on the pool: up to two units per verifier are in flight, so verifiers on other
-    hosts are kept busy and local work overlaps remote rollouts.
+    ``prepared_units`` is lazy (the runner generates and retargets over its worker processes
+    while earlier units are out on the pool): up to two units per verifier are in flight, so
+    verifiers on other hosts are kept busy and local work overlaps remote rollouts.
     """
     from s3.g1_model import load_g1
-    from s3_eval.run import finish_unit, prepared
-    pool = VerifierPool(config.policy)
+    pool = VerifierPool(policy)
     try:
         in_flight = 2 * len(pool.verifiers())  # and fail before any generation without a graph
         g1 = load_g1()
         with ThreadPoolExecutor(max_workers=in_flight) as threads:
             futures: deque[Future] = deque()
-            for pending in prepared(todo, config, workers):
+            for pending in prepared_units:
                 futures.append(threads.submit(
                     finish_unit, pending, lambda refs: pool.rollouts(g1, refs)))
                 while len(futures) >= in_flight or (futures and futures[0].done()):

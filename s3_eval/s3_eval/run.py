@@ -9,8 +9,8 @@ per-sample cache (``s3_eval.table``) as its unit finishes; a unit whose rows are
 not recomputed, so an interrupted run resumes where it stopped.
 
 The stages run as the graph runs them: the candidate and reference bounds of ``s3.bounds``
-(the retargeter's and verifier's checks), ``s3_retarget`` for the references, the risk
-features of ``s3.risk_features`` from the clip and its reference, ``s3_verifier.rollout``
+(the retargeter's and verifier's checks), ``s3.retarget`` for the references, the risk
+features of ``s3.risk_features`` from the clip and its reference, ``s3.rollout``
 under the verifier's default policy. With ``graph=True`` the rollouts go to the verifier pool
 of a running graph instead (``s3_eval.graph_pool``).
 
@@ -84,8 +84,8 @@ class Unit:
 def check_config(config: RunConfig) -> None:
     """Raise S3Error naming what is wrong with ``config`` (before any work starts)."""
     from s3.policies.registry import POLICIES
-    from s3_generator.backends import BACKENDS
-    from s3_retarget.registry import RETARGETERS
+    from s3.generation import BACKENDS
+    from s3.retarget.registry import RETARGETERS
     if config.n < 1:
         raise S3Error(f"--n is {config.n}; at least 1 sample per prompt is needed")
     if not config.retargeters:
@@ -149,7 +149,7 @@ class Stages:
 
     def __init__(self, config: RunConfig) -> None:
         from s3.g1_model import G1ModelConfig, load_g1
-        from s3_retarget.registry import make_retargeter
+        from s3.retarget.registry import make_retargeter
         self.config = config
         self.g1 = load_g1(G1ModelConfig())
         self.retargeters = {name: make_retargeter(name, self.g1) for name in config.retargeters}
@@ -166,14 +166,14 @@ class Stages:
 
     def generator(self):
         if self._generator is None:
-            from s3_generator.backends import make_backend
+            from s3.generation import make_backend
             self._generator = make_backend(self.config.generator,
                                            **self.config.generator_options)
         return self._generator
 
     def file_backend(self):
         if self._file is None:
-            from s3_generator.backends import make_backend
+            from s3.generation import make_backend
             self._file = make_backend("file", roots=[self.config.motions])
         return self._file
 
@@ -245,7 +245,7 @@ RolloutFn = Callable[[list[RobotReference]], list]
 
 
 def local_rollouts(stages: Stages, refs: list[RobotReference]) -> list:
-    from s3_verifier.rollout import rollout_batch
+    from s3.rollout import rollout_batch
     return rollout_batch(stages.g1, stages.policy(), refs)
 
 
@@ -437,6 +437,6 @@ def _computed(todo: list[Unit], config: RunConfig, workers: int):
         return
     if config.graph:
         from s3_eval.graph_pool import graph_units
-        yield from graph_units(todo, config, workers)
+        yield from graph_units(prepared(todo, config, workers), finish_unit, config.policy)
         return
     yield from _over_workers(run_unit, _worker_run, todo, config, workers)

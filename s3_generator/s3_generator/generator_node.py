@@ -43,8 +43,8 @@ from s3.humanml3d import MotionClip
 
 from s3_ros.convert import candidate_to_message
 from s3_ros.node_runner import RELIABLE, publish_status, run_node
-from s3_generator.backends import BACKENDS, make_backend
-from s3_generator.backends.base import GenerationError, GeneratorBackend
+from s3.generation import BACKENDS, make_backend
+from s3.generation.base import GenerationError, GeneratorBackend
 from s3_generator.requests import GeneratorLimits, check_request
 
 

@@ -7,8 +7,8 @@ from dataclasses import dataclass
 from s3.bounds import text_problem
 from s3.selection import CHOOSE_OPTION
 
-from s3_generator.backends import BACKENDS
-from s3_generator.backends.base import GenerationError
+from s3.generation import BACKENDS
+from s3.generation.base import GenerationError
 
 
 @dataclass(frozen=True)

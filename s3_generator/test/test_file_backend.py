@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from s3 import humanml3d as h
-from s3_generator.backends import make_backend
-from s3_generator.backends.base import GenerationError
-from s3_generator.backends.file import UNIT_SIZES, FileBackend
+from s3.generation import make_backend
+from s3.generation.base import GenerationError
+from s3.generation.file import UNIT_SIZES, FileBackend
 
 SHARED = Path(__file__).resolve().parents[2].parent / "shared"
 CMU = SHARED / "data" / "cmu"

@@ -17,19 +17,19 @@ import pytest
 import torch
 
 from s3 import humanml3d as h
-from s3_generator.backends import make_backend
-from s3_generator.backends.base import GenerationError
-from s3_generator.momask import checkpoints as ck
-from s3_generator.momask.clip_text import ClipFileError, ClipTextEncoder, read_openai_state_dict
-from s3_generator.momask.length_estimator import LengthEstimator
-from s3_generator.momask.mask_transformer import MaskTransformer
-from s3_generator.momask.options import OptionsError, read_opt
-from s3_generator.momask.pipeline import MomaskPipeline, SamplingSettings
-from s3_generator.momask.random_checkpoints import (MODEL_OPT, RES_OPT, VQ_OPT, write_checkpoint_tree,
+from s3.generation import make_backend
+from s3.generation.base import GenerationError
+from s3.momask import checkpoints as ck
+from s3.momask.clip_text import ClipFileError, ClipTextEncoder, read_openai_state_dict
+from s3.momask.length_estimator import LengthEstimator
+from s3.momask.mask_transformer import MaskTransformer
+from s3.momask.options import OptionsError, read_opt
+from s3.momask.pipeline import MomaskPipeline, SamplingSettings
+from s3.momask.random_checkpoints import (MODEL_OPT, RES_OPT, VQ_OPT, write_checkpoint_tree,
                                                     write_clip, write_opt)
-from s3_generator.momask.residual_transformer import ResidualTransformer
-from s3_generator.momask.rvq import RVQVAE, RVQConfig
-from s3_generator.momask.transformer_config import TransformerConfig
+from s3.momask.residual_transformer import ResidualTransformer
+from s3.momask.rvq import RVQVAE, RVQConfig
+from s3.momask.transformer_config import TransformerConfig
 
 KEYS_FILE = Path(__file__).resolve().parents[2].parent / "shared" / "research" / \
     "momask_state_dict_keys.txt"

@@ -1,7 +1,7 @@
 """MoMask's joint post-processing: HumanML3D's 263-d features (both ways) and the foot-IK refit.
 
 ``s3.humanml3d_features``: joints -> features -> joints round trips on synthetic and CMU
-motion, batching, the feature layout. ``s3_generator.momask.foot_ik``: template bone lengths,
+motion, batching, the feature layout. ``s3.momask.foot_ik``: template bone lengths,
 foot locking, near-identity refits, bad input.
 """
 
@@ -15,8 +15,8 @@ import pytest
 
 from s3 import humanml3d as h
 from s3 import humanml3d_features as F
-from s3_generator.backends.file import FileBackend
-from s3_generator.momask import foot_ik as K
+from s3.generation.file import FileBackend
+from s3.momask import foot_ik as K
 
 SHARED = Path(__file__).resolve().parents[2].parent / "shared"
 CMU = SHARED / "data" / "cmu"
@@ -563,7 +563,7 @@ def test_refit_speed_196_frames_100_iterations():
 
 
 def test_refitting_many_clips_at_once_equals_one_by_one():
-    from s3_generator.momask.foot_ik import refit_many_to_template, refit_to_template
+    from s3.momask.foot_ik import refit_many_to_template, refit_to_template
     rng = np.random.default_rng(3)
     clips = [_skate(_template_walk(frames), (7, 10, 8, 11)) + rng.normal(0, 0.01, (frames, 22, 3))
              for frames in (30, 12, 45)]

@@ -6,9 +6,9 @@ import pytest
 from s3 import humanml3d as hm
 
 from motion_quality import bone_drift, max_frame_jump, max_joint_speed, max_stance_slide
-from s3_generator.backends import make_backend
-from s3_generator.backends.base import GenerationError
-from s3_generator.backends.procedural.text_plan import plan_text
+from s3.generation import make_backend
+from s3.generation.base import GenerationError
+from s3.generation.procedural.text_plan import plan_text
 
 SUITE = [
     "a person walks forward", "a person jogs in place", "a person runs forward",

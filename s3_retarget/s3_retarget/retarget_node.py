@@ -4,7 +4,7 @@ Subscribes ``/s3/candidates`` (s3_msgs/MotionCandidate); publishes ``/s3/referen
 (s3_msgs/RobotReference) and ``/s3/status``. Candidates are queued and retargeted by a worker
 thread in arrival order, so candidate 0 is retargeted while the generator makes candidate 1.
 A bad candidate (NaN, wrong joint count, too short, not human-sized, a degenerate skeleton
-(``s3_retarget.source_check``: zero-length or collapsing bones, coincident hips or shoulders,
+(``s3.retarget.source_check``: zero-length or collapsing bones, coincident hips or shoulders,
 a pelvis or chest frame with parallel axes), outside the bounds of ``s3.bounds``: not 20 fps,
 longer than ``max_duration_s``, not grounded, travelling faster than a sprinter) gets a
 CANDIDATE_FAILED status with the reason, one per retargeter (each is an
@@ -41,8 +41,8 @@ from s3.risk_features import risk_features
 
 from s3_ros.convert import candidate_from_message, reference_to_message
 from s3_ros.node_runner import RELIABLE, publish_status, run_node
-from s3_retarget.base import RetargetError, Retargeter
-from s3_retarget.registry import RETARGETERS, make_retargeter
+from s3.retarget.base import RetargetError, Retargeter
+from s3.retarget.registry import RETARGETERS, make_retargeter
 
 
 FIXED_PARAMETERS = {

@@ -11,11 +11,11 @@ from s3.criteria import GATE_START_DEVIATION
 from s3.g1_model import load_g1
 from s3.humanml3d import MotionClip
 
-from s3_generator.backends import make_backend
-from s3_retarget.base import RetargetError
-from s3_retarget.contact import sole_heights, stance_mask
-from s3_retarget.direction_matching import SEGMENTS, DirectionMatchingRetargeter
-from s3_retarget.quality import limb_direction_errors, robot_configurations
+from s3.generation import make_backend
+from s3.retarget.base import RetargetError
+from s3.retarget.contact import sole_heights, stance_mask
+from s3.retarget.direction_matching import SEGMENTS, DirectionMatchingRetargeter
+from s3.retarget.quality import limb_direction_errors, robot_configurations
 from s3.risk_features import risk_features
 
 SHARED = Path(__file__).resolve().parents[2].parent / "shared"

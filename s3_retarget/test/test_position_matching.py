@@ -14,10 +14,10 @@ from s3 import humanml3d as hm
 from s3.g1_model import G1Model, load_g1
 from s3.humanml3d import MotionClip
 from s3.robot_reference import RobotReference
-from s3_generator.backends import make_backend
-from s3_retarget.base import RetargetError
-from s3_retarget.position_matching import PositionMatchingRetargeter, root_aligned_distance
-from s3_retarget.robot_to_human import qpos_from_reference, robot_to_humanml3d
+from s3.generation import make_backend
+from s3.retarget.base import RetargetError
+from s3.retarget.position_matching import PositionMatchingRetargeter, root_aligned_distance
+from s3.retarget.robot_to_human import qpos_from_reference, robot_to_humanml3d
 
 SHARED = Path(__file__).resolve().parents[2].parent / "shared"
 CMU = SHARED / "data" / "cmu"

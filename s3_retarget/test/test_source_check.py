@@ -7,11 +7,11 @@ from s3 import humanml3d as hm
 from s3.g1_model import load_g1
 from s3.humanml3d import MotionClip
 
-from s3_generator.backends import make_backend
-from s3_retarget.base import RetargetError
-from s3_retarget.direction_matching import DirectionMatchingRetargeter
-from s3_retarget.position_matching import PositionMatchingRetargeter
-from s3_retarget.source_check import DegenerateSkeleton, checked_source
+from s3.generation import make_backend
+from s3.retarget.base import RetargetError
+from s3.retarget.direction_matching import DirectionMatchingRetargeter
+from s3.retarget.position_matching import PositionMatchingRetargeter
+from s3.retarget.source_check import DegenerateSkeleton, checked_source
 
 SPINE1 = hm.JOINT_NAMES.index("spine1")
 

@@ -37,7 +37,6 @@ out of range, is refused with the reason and nothing changes.
 
 from __future__ import annotations
 
-import re
 import sys
 import time
 from dataclasses import dataclass, field
@@ -57,10 +56,9 @@ from s3.outcome import Outcome
 
 from s3_ros.convert import outcome_to_message, reference_from_message
 from s3_ros.node_runner import RELIABLE, publish_status, run_node
+from s3_ros.verifier_actions import ACTION_TYPE, action_name, verifier_id_of
 from s3_verifier.dispatch import DispatchQueue, Key, Work
 
-ACTION_TYPE = "s3_msgs/action/VerifyReference"
-VERIFIER_ACTION = re.compile(r"^/s3/verifiers/([A-Za-z][A-Za-z0-9_]*)/verify$")
 
 
 LIVE_PARAMETERS = ("max_batch", "gather_window", "heartbeat_timeout", "result_timeout",
@@ -167,11 +165,11 @@ class DispatcherNode(Node):
     def discover(self) -> None:
         # The graph lists an action while anyone uses it, our own clients included: a server
         # is what publishes the action's status topic.
-        names = {m.group(1) for name, types in get_action_names_and_types(self)
-                 if ACTION_TYPE in types and (m := VERIFIER_ACTION.match(name))
+        names = {verifier_id for name, types in get_action_names_and_types(self)
+                 if ACTION_TYPE in types and (verifier_id := verifier_id_of(name))
                  and self.count_publishers(f"{name}/_action/status") > 0}
         for name in sorted(names - set(self.verifiers)):
-            client = ActionClient(self, VerifyReference, f"/s3/verifiers/{name}/verify")
+            client = ActionClient(self, VerifyReference, action_name(name))
             self.verifiers[name] = Verifier(name, client)
         for name in sorted(set(self.verifiers) - names):
             v = self.verifiers.pop(name)

@@ -30,7 +30,6 @@ the others are refused with the reason (policy, model and action name are set up
 from __future__ import annotations
 
 import queue
-import re
 import sys
 import threading
 import time
@@ -54,17 +53,9 @@ from s3.robot_reference import RobotReference, reference_hash
 from s3_ros.convert import (outcome_to_message, reference_from_message,
                             risk_features_from_message)
 from s3_ros.node_runner import run_node
+from s3_ros.verifier_actions import VERIFIER_ID, action_name
 from s3.policies.registry import make_policy
-from s3_verifier.rollout import RolloutResult, rollout_batch
-
-ACTION_PREFIX = "/s3/verifiers/"
-ACTION_SUFFIX = "/verify"
-
-
-def action_name(verifier_id: str) -> str:
-    """The action a verifier serves: /s3/verifiers/<verifier_id>/verify."""
-    return f"{ACTION_PREFIX}{verifier_id}{ACTION_SUFFIX}"
-
+from s3.rollout import RolloutResult, rollout_batch
 
 LIVE_PARAMETERS = {"batch_window": "window", "max_batch": "max_batch",
                    "publish_trajectory": "publish_trajectory", "max_duration_s": "max_duration_s"}
@@ -112,7 +103,7 @@ class VerifierNode(Node):
         heartbeat = float(self.declare_parameter("heartbeat_period", 0.25).value)
         mjcf = str(self.declare_parameter("mjcf", "").value)
         self.verifier_id = str(self.declare_parameter("verifier_id", "").value) or self.get_name()
-        if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", self.verifier_id):
+        if not VERIFIER_ID.fullmatch(self.verifier_id):
             raise S3Error(f"verifier_id {self.verifier_id!r} must be letters, digits and _ "
                           "(it names the action /s3/verifiers/<verifier_id>/verify)")
         self.max_duration_s = float(self.declare_parameter("max_duration_s",

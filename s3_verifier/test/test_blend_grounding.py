@@ -12,7 +12,7 @@ import pytest
 from s3.g1_model import load_g1
 from s3.policies.wbc import WBCPolicy
 from s3.stance_blend import with_stance_blends
-from s3_verifier.rollout import rollout_batch
+from s3.rollout import rollout_batch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tests" / "helpers"))
 from crouched_start import crouched_and_tilted  # noqa: E402
@@ -59,9 +59,9 @@ def test_stands_through_the_blend_in_of_a_crouched_tilted_start(g1):
 def cmu_references(g1, name: str):
     if not CMU.is_dir():
         pytest.skip(f"{CMU} is absent (a user's clone has no ../shared test data)")
-    from s3_generator.backends.file import FileBackend
-    from s3_retarget.direction_matching import DirectionMatchingRetargeter
-    from s3_retarget.position_matching import PositionMatchingRetargeter
+    from s3.generation.file import FileBackend
+    from s3.retarget.direction_matching import DirectionMatchingRetargeter
+    from s3.retarget.position_matching import PositionMatchingRetargeter
     clip = FileBackend(CMU).generate(f"{name}.bvh", 0)
     return [DirectionMatchingRetargeter(g1).retarget(clip),
             PositionMatchingRetargeter(g1).retarget(clip)]

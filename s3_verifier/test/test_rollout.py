@@ -11,12 +11,12 @@ from s3 import g1_spec
 from s3.g1_model import load_g1
 from s3.stance_blend import MAX_CLOCK_LAG_SECONDS, held_to, with_stance_blends
 
-from s3_generator.backends import make_backend
-from s3_retarget.direction_matching import DirectionMatchingRetargeter
+from s3.generation import make_backend
+from s3.retarget.direction_matching import DirectionMatchingRetargeter
 from s3.policies.base import PolicyError
 from s3.policies.pd import PDPolicy
 from s3.policies.registry import make_policy
-from s3_verifier.rollout import rollout_batch
+from s3.rollout import rollout_batch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tests" / "helpers"))
 from pausing_policy import PausingPolicy  # noqa: E402

@@ -22,7 +22,7 @@ from s3.robot_reference import RobotReference, joint_velocities
 from s3.policies import wbc as wbc_module
 from s3.policies import wbc_contacts, wbc_dcm, wbc_footsteps
 from s3.policies.wbc import WBCPolicy
-from s3_verifier.rollout import rollout_batch
+from s3.rollout import rollout_batch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tests" / "helpers"))
 from reference_suite import (cmu_capture, generated, grounded, overhead, smooth,  # noqa: E402

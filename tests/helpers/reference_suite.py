@@ -112,8 +112,8 @@ def squat(g1: G1Model, height: float = 0.45, seconds: float = 5.0) -> RobotRefer
 
 def generated(g1: G1Model, caption: str, seed: int = 0) -> RobotReference:
     """A procedural caption, retargeted by direction matching."""
-    from s3_generator.backends import make_backend
-    from s3_retarget.direction_matching import DirectionMatchingRetargeter
+    from s3.generation import make_backend
+    from s3.retarget.direction_matching import DirectionMatchingRetargeter
     return DirectionMatchingRetargeter(g1).retarget(make_backend("procedural").generate(caption, seed))
 
 
@@ -165,15 +165,15 @@ def cmu_capture(g1: G1Model, clip: str, method: str = "direction") -> RobotRefer
     Raises:
         FileNotFoundError: the shared data is not there (tests skip on it).
     """
-    from s3_generator.backends.file import FileBackend
+    from s3.generation.file import FileBackend
     if not (CMU_DIR / f"{clip}.bvh").is_file():
         raise FileNotFoundError(f"{CMU_DIR / (clip + '.bvh')} is absent (the shared CMU data)")
     motion = FileBackend(CMU_DIR).generate(f"{clip}.bvh", 0)
     if method == "direction":
-        from s3_retarget.direction_matching import DirectionMatchingRetargeter
+        from s3.retarget.direction_matching import DirectionMatchingRetargeter
         return DirectionMatchingRetargeter(g1).retarget(motion)
     if method == "position":
-        from s3_retarget.position_matching import PositionMatchingRetargeter
+        from s3.retarget.position_matching import PositionMatchingRetargeter
         return PositionMatchingRetargeter(g1).retarget(motion)
     raise ValueError(f"unknown retargeting method {method!r}: 'direction' or 'position'")
 

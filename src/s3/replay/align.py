@@ -2,7 +2,7 @@
 executed figures measured on it exactly as ``s3.criteria`` measures the verifier's rollout.
 
 Alignment rule. The verifier logs, at policy tick k, the robot state *before* the policy acts on
-timeline frame k (``s3_verifier.rollout``), and ``criteria.evaluate`` compares that state with
+timeline frame k (``s3.rollout``), and ``criteria.evaluate`` compares that state with
 frame k. The executed counterpart of that state is the last LowState published before the
 bridge's policy tick that tracked frame k. The ticks are found in the recorded /lowcmd stream:
 

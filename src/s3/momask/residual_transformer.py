@@ -14,9 +14,9 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from s3_generator.momask.layers import (InputProcess, OutputProcess, PositionalEncoding,
+from s3.momask.layers import (InputProcess, OutputProcess, PositionalEncoding,
                                         encoder_stack, gumbel_sample, lengths_to_mask, top_k)
-from s3_generator.momask.transformer_config import TransformerConfig
+from s3.momask.transformer_config import TransformerConfig
 
 
 class ResidualTransformer(nn.Module):

@@ -20,7 +20,7 @@ import numpy as np
 
 from s3 import humanml3d as hm
 
-from s3_generator.backends.procedural.body import (ANKLE_HEIGHT, HIP_WIDTH, TOE_ANGLE, Pose,
+from s3.generation.procedural.body import (ANKLE_HEIGHT, HIP_WIDTH, TOE_ANGLE, Pose,
                                                     max_root_height)
 
 TOE_LENGTH = float(hm.BONE_LENGTHS[[hm.L_FOOT, hm.R_FOOT]].max())

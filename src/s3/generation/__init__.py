@@ -5,7 +5,7 @@
 
 from __future__ import annotations
 
-from s3_generator.backends.base import GeneratorBackend, GenerationError
+from s3.generation.base import GeneratorBackend, GenerationError
 
 BACKENDS = ("procedural", "file", "momask")
 
@@ -13,13 +13,13 @@ BACKENDS = ("procedural", "file", "momask")
 def make_backend(name: str, **options) -> GeneratorBackend:
     """The backend called ``name``; raises GenerationError naming the known ones."""
     if name == "procedural":
-        from s3_generator.backends.procedural import ProceduralBackend
+        from s3.generation.procedural import ProceduralBackend
         return ProceduralBackend(**options)
     if name == "file":
-        from s3_generator.backends.file import FileBackend
+        from s3.generation.file import FileBackend
         return FileBackend(**options)
     if name == "momask":
-        from s3_generator.backends.momask import MomaskBackend
+        from s3.generation.momask_backend import MomaskBackend
         return MomaskBackend(**options)
     raise GenerationError(f"unknown generator backend {name!r}; known: {', '.join(BACKENDS)}")
 

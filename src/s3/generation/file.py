@@ -54,7 +54,7 @@ from s3 import bounds
 from s3.humanml3d import (FOOT_JOINTS, FPS, HEAD, JOINT_NAMES, L_ANKLE, L_FOOT, L_HIP, NUM_JOINTS,
                           PELVIS, R_ANKLE, R_FOOT, R_HIP, MotionClip, normalize, validate,
                           both_feet_off_ground, yup_to_zup)
-from s3_generator.backends.base import GenerationError, GeneratorBackend
+from s3.generation.base import GenerationError, GeneratorBackend
 
 SUPPORTED_SUFFIXES = (".npy", ".bvh")
 

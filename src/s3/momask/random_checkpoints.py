@@ -19,12 +19,12 @@ import numpy as np
 import torch
 from torch import nn
 
-from s3_generator.momask.checkpoints import LENGTH_NAME, MODEL_NAME, RES_NAME, VQ_NAME
-from s3_generator.momask.length_estimator import LengthEstimator
-from s3_generator.momask.mask_transformer import MaskTransformer
-from s3_generator.momask.residual_transformer import ResidualTransformer
-from s3_generator.momask.rvq import RVQVAE, RVQConfig
-from s3_generator.momask.transformer_config import TransformerConfig
+from s3.momask.checkpoints import LENGTH_NAME, MODEL_NAME, RES_NAME, VQ_NAME
+from s3.momask.length_estimator import LengthEstimator
+from s3.momask.mask_transformer import MaskTransformer
+from s3.momask.residual_transformer import ResidualTransformer
+from s3.momask.rvq import RVQVAE, RVQConfig
+from s3.momask.transformer_config import TransformerConfig
 
 # The released opt.txt contents (as committed with the checkpoints, research/momask.md 1.2-1.4).
 VQ_OPT: dict[str, object] = {

@@ -22,7 +22,7 @@ Scaling (all from the clip itself, nothing assumed about the subject):
   (the G1's hips are relatively wider: its feet keep the human's distance from the hips).
 - Every other keypoint: per bone, ``target[j] = target[parent] + (L_robot[j] / L_human[j]) *
   (p[j] - p[parent])`` along HumanML3D's tree, with ``L_robot`` the bone length between the
-  robot points of :mod:`s3_retarget.robot_to_human` at the zero pose. The target skeleton has
+  robot points of :mod:`s3.retarget.robot_to_human` at the zero pose. The target skeleton has
   the G1's proportions and the human's bone directions (CMU and SMPL skeletons differ a lot in
   spine and collar lengths; this absorbs it).
 
@@ -80,9 +80,9 @@ from s3 import humanml3d as hm
 from s3.g1_model import G1Model, load_g1
 from s3.humanml3d import MotionClip
 from s3.robot_reference import ROBOT_FPS, RobotReference, joint_velocities
-from s3_retarget.base import Retargeter, RetargetError
-from s3_retarget.source_check import checked_source
-from s3_retarget.robot_to_human import (
+from s3.retarget.base import Retargeter, RetargetError
+from s3.retarget.source_check import checked_source
+from s3.retarget.robot_to_human import (
     interpolate_cubic,
     interpolate_quaternions,
     keypoints_from_qpos,

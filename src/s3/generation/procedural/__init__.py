@@ -16,10 +16,10 @@ import numpy as np
 from s3 import humanml3d as hm
 from s3.humanml3d import MotionClip
 
-from s3_generator.backends.base import GenerationError, GeneratorBackend
-from s3_generator.backends.procedural import motions as mo
-from s3_generator.backends.procedural.body import Pose, forward_kinematics
-from s3_generator.backends.procedural.text_plan import Action, plan_text
+from s3.generation.base import GenerationError, GeneratorBackend
+from s3.generation.procedural import motions as mo
+from s3.generation.procedural.body import Pose, forward_kinematics
+from s3.generation.procedural.text_plan import Action, plan_text
 
 MIN_SECONDS, MAX_SECONDS = 2.0, 10.0
 _DIRECTIONS = {"forward": 0.0, "backward": np.pi, "left": np.pi / 2, "right": -np.pi / 2,

@@ -15,10 +15,10 @@ from torch import nn
 from torch.distributions.categorical import Categorical
 from torch.nn import functional as F
 
-from s3_generator.momask.layers import (InputProcess, OutputProcess, PositionalEncoding,
+from s3.momask.layers import (InputProcess, OutputProcess, PositionalEncoding,
                                         cosine_schedule, encoder_stack, gumbel_sample,
                                         lengths_to_mask, top_k)
-from s3_generator.momask.transformer_config import TransformerConfig
+from s3.momask.transformer_config import TransformerConfig
 
 
 class MaskTransformer(nn.Module):

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from s3_generator.momask.options import read_opt
+from s3.momask.options import read_opt
 
 MODEL_NAME = "t2m_nlayer8_nhead6_ld384_ff1024_cdp0.1_rvq6ns"
 RES_NAME = "tres_nlayer8_ld384_ff1024_rvq6ns_cdp0.2_sw"

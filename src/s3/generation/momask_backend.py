@@ -3,8 +3,8 @@
 Needs two local things (the README says where users get them):
 
 * ``checkpoints``: the folder MoMask's ``prepare/download_models.sh`` unzips (``checkpoints``
-  or its ``t2m`` subfolder), read unchanged (``s3_generator.momask.checkpoints``);
-* ``clip``: OpenAI's CLIP ``ViT-B-32.pt`` (``s3_generator.momask.clip_text``).
+  or its ``t2m`` subfolder), read unchanged (``s3.momask.checkpoints``);
+* ``clip``: OpenAI's CLIP ``ViT-B-32.pt`` (``s3.momask.clip_text``).
 
 N candidates of a request are one batch of N copies of the prompt, drawn with the request's
 base seed, as MoMask's ``gen_t2m.py`` samples a prompt list: so the same (prompt, seed, N)
@@ -22,11 +22,11 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from s3.humanml3d import FPS, MotionClip, both_feet_off_ground, normalize, yup_to_zup
-from s3_generator.backends.base import GenerationError, GeneratorBackend
-from s3_generator.momask.checkpoints import CheckpointError, locate
-from s3_generator.momask.clip_text import OPENAI_VIT_B32_SHA256, ClipFileError
-from s3_generator.momask.options import OptionsError
-from s3_generator.momask.pipeline import MomaskPipeline, SamplingSettings
+from s3.generation.base import GenerationError, GeneratorBackend
+from s3.momask.checkpoints import CheckpointError, locate
+from s3.momask.clip_text import OPENAI_VIT_B32_SHA256, ClipFileError
+from s3.momask.options import OptionsError
+from s3.momask.pipeline import MomaskPipeline, SamplingSettings
 
 
 class MomaskBackend(GeneratorBackend):

@@ -35,9 +35,9 @@ from s3.g1_model import G1Model
 from s3.humanml3d import MotionClip
 from s3.robot_reference import ROBOT_FPS, RobotReference, joint_velocities
 
-from s3_retarget.base import Retargeter
-from s3_retarget.contact import ground_base_height, stance_mask
-from s3_retarget.source_check import checked_source
+from s3.retarget.base import Retargeter
+from s3.retarget.contact import ground_base_height, stance_mask
+from s3.retarget.source_check import checked_source
 
 # (anchor robot body, end robot body, source parent joint, source child joint)
 SEGMENTS = (

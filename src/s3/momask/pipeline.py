@@ -29,17 +29,17 @@ import numpy as np
 import torch
 
 from s3.humanml3d_features import recover_from_ric
-from s3_generator.momask.checkpoints import (DIM_POSE, CheckpointError, CheckpointTree,
+from s3.momask.checkpoints import (DIM_POSE, CheckpointError, CheckpointTree,
                                              load_into, load_model_state, load_normalisation,
                                              locate)
-from s3_generator.momask.clip_text import ClipTextEncoder
-from s3_generator.momask.foot_ik import refit_many_to_template
-from s3_generator.momask.length_estimator import LengthEstimator
-from s3_generator.momask.mask_transformer import MaskTransformer
-from s3_generator.momask.options import read_opt, require
-from s3_generator.momask.residual_transformer import ResidualTransformer
-from s3_generator.momask.rvq import RVQVAE, RVQConfig
-from s3_generator.momask.transformer_config import TransformerConfig
+from s3.momask.clip_text import ClipTextEncoder
+from s3.momask.foot_ik import refit_many_to_template
+from s3.momask.length_estimator import LengthEstimator
+from s3.momask.mask_transformer import MaskTransformer
+from s3.momask.options import read_opt, require
+from s3.momask.residual_transformer import ResidualTransformer
+from s3.momask.rvq import RVQVAE, RVQConfig
+from s3.momask.transformer_config import TransformerConfig
 
 VQ_OPTIONS = ("nb_code", "code_dim", "output_emb_width", "down_t", "stride_t", "width", "depth",
               "dilation_growth_rate", "num_quantizers")

@@ -8,7 +8,7 @@ import numpy as np
 from s3.g1_model import G1Model
 from s3.robot_reference import RobotReference
 
-from s3_retarget.direction_matching import SEGMENTS
+from s3.retarget.direction_matching import SEGMENTS
 
 
 def robot_configurations(ref: RobotReference, fps: float | None = None) -> np.ndarray:

@@ -25,7 +25,7 @@ import numpy as np
 from s3 import humanml3d as hm
 from s3.humanml3d import MotionClip
 
-from s3_retarget.base import RetargetError
+from s3.retarget.base import RetargetError
 
 MIN_BONE_LENGTH = 0.01
 """m, shortest bone accepted (HumanML3D's shortest, spine2 -> spine3, is 0.057 m)."""

@@ -1,0 +1,1 @@
+"""Retargeters: a human MotionClip to a G1 RobotReference (``make_retargeter`` in ``registry``)."""
