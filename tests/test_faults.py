@@ -8,7 +8,8 @@ still ends in exactly one terminal status with the reason, and the graph keeps s
 - the generator restarted between requests (the next request is served), the generator killed
   while it held a request (the request ends FAILED naming the generator, the next is served),
   a generator that never answers (SIGSTOP: FAILED with the reason within the deadline),
-  the bridge restarted while ARMED (it comes back DISARMED): here.
+  the bridge restarted while ARMED (it comes back DISARMED, and arms again once the robot is
+  back on the band): here.
 
 Lean graphs: generator, one retargeter method, dispatcher, one verifier under the PD policy,
 selector (dry runs); the bridge test runs only sim_g1 and the bridge."""
@@ -32,6 +33,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from s3_msgs.action import ExecutePrompt  # noqa: E402
 from s3_msgs.msg import BridgeState, PromptRequest, RequestStatus  # noqa: E402
 from s3_msgs.srv import SetArmed  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
 
 from ros_graph import QOS, wait_for  # noqa: E402
 
@@ -229,18 +231,22 @@ def arm(r):
 
 
 class TestBridgeFault:
-    @pytest.mark.xfail(strict=False, reason=(
-        "in 1 of 3 full-suite runs on the 2-core machine the restarted bridge reported no "
-        "LowState within 30 s and could not be armed again (it came back DISARMED, which is "
-        "what this test is about); not yet diagnosed, see the closing note of issue 12"))
     def test_bridge_restarted_while_armed_comes_back_disarmed(self, robot):
-        arm(robot)
+        arm(robot)   # the robot stands on the floor under the bridge's PD, the band released
         os.killpg(robot.pid("bridge"), signal.SIGKILL)
         robot.wait_restarted("bridge", 1)
         n = len(robot.states)
         wait_for(robot.node, lambda: len(robot.states) > n + 2, 20)  # the new one's 2 Hz
         assert all(s.state == BridgeState.DISARMED for s in robot.states[n:]), [
             (s.state, s.reason) for s in robot.states[n:]]
+        # The sim held the dead bridge's last command; the new one's DISARMED zero torque
+        # drops the robot (as it would a real G1 off its gantry), and arming a fallen robot
+        # fails (ARMING -> DAMPING: fell). The operator's recovery: stand it up on the band.
+        reset = robot.node.create_client(Trigger, "/s3/sim/reset")
+        assert reset.wait_for_service(timeout_sec=30), robot.logs()
+        future = reset.call_async(Trigger.Request())
+        wait_for(robot.node, future.done, 30)
+        assert future.result().success, future.result().message
         arm(robot)  # the restarted bridge serves: arming works again
 
 
