@@ -116,15 +116,23 @@ def travel_picture(g1: G1Model, name: str, res: RolloutResult, folder: Path) -> 
     return out
 
 
+def pictures_option(args: list[str]) -> Path | None:
+    """The folder of ``--pictures DIR`` (made), removed from ``args``; None without it."""
+    if "--pictures" not in args:
+        return None
+    i = args.index("--pictures")
+    if i + 1 == len(args):
+        raise SystemExit("--pictures needs a folder")
+    folder = Path(args[i + 1])
+    folder.mkdir(parents=True, exist_ok=True)
+    del args[i:i + 2]
+    return folder
+
+
 def main() -> None:
     g1 = load_g1()
     args = sys.argv[1:]
-    pictures = None
-    if "--pictures" in args:
-        i = args.index("--pictures")
-        pictures = Path(args[i + 1])
-        pictures.mkdir(parents=True, exist_ok=True)
-        del args[i:i + 2]
+    pictures = pictures_option(args)
     only = args
     pols = policies(g1)
     tracker = next((p for p in pols if p.name == "holosoma_wbt"), None)

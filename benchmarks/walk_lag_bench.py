@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import dataclasses
 import sys
-from pathlib import Path
 
 import numpy as np
 
@@ -24,7 +23,7 @@ from s3.g1_model import load_g1
 from s3.policies.wbc import WBCConfig, WBCPolicy
 from s3.rollout import RolloutResult, rollout_batch
 
-from verdict_bench import cmu_references, suite, travel_picture
+from verdict_bench import cmu_references, pictures_option, suite, travel_picture
 
 STEP_S = 0.5
 """s, the interval of the printed samples and of each speed."""
@@ -76,12 +75,7 @@ def lag_samples(res: RolloutResult) -> list[str]:
 
 def main() -> None:
     args = sys.argv[1:]
-    pictures = None
-    if "--pictures" in args:
-        i = args.index("--pictures")
-        pictures = Path(args[i + 1])
-        pictures.mkdir(parents=True, exist_ok=True)
-        del args[i:i + 2]
+    pictures = pictures_option(args)
     config = dataclasses.replace(WBCConfig(), **overrides([a for a in args if "=" in a]))
     only = [a for a in args if "=" not in a] or [DEFAULT_FILTER]
     g1 = load_g1()

@@ -59,8 +59,6 @@ from s3_ros.node_runner import RELIABLE, publish_status, run_node
 from s3_ros.verifier_actions import ACTION_TYPE, action_name, verifier_id_of
 from s3_verifier.dispatch import DispatchQueue, Key, Work
 
-
-
 LIVE_PARAMETERS = ("max_batch", "gather_window", "heartbeat_timeout", "result_timeout",
                    "suspect_retry", "waiting_status_after", "no_verifier_timeout",
                    "publish_trajectory", "max_duration_s")
