@@ -20,7 +20,7 @@ from s3.g1_model import load_g1
 from s3.robot_reference import RobotReference, joint_velocities
 
 from s3.policies import wbc as wbc_module
-from s3.policies import wbc_contacts, wbc_dcm, wbc_footsteps
+from s3.policies import wbc_contacts, wbc_dcm, wbc_footsteps, wbc_qp
 from s3.policies.wbc import WBCPolicy
 from s3.rollout import rollout_batch
 
@@ -88,10 +88,17 @@ def test_unfollowable_reference_ends_in_a_clean_outcome(g1):
 
 
 def test_failed_qp_falls_back_to_pd_and_is_counted(g1, monkeypatch):
-    def failing(*args, **kwargs):
-        return np.full(1, np.nan), 0.0, -1, {}
+    class FailingWorkspace:     # DAQP's workspace, answering every solve with a failure
+        def setup(self, H, *args):
+            self.n = H.shape[0]
 
-    monkeypatch.setattr(wbc_module.daqp, "solve", failing)
+        def update(self, **kwargs):
+            pass
+
+        def solve(self):
+            return np.full(self.n, np.nan), 0.0, -1, {}
+
+    monkeypatch.setattr(wbc_qp.daqp, "Model", FailingWorkspace)
     policy = WBCPolicy(g1)
     q = np.tile(g1_spec.DEFAULT_STANCE, (20, 1))
     res = rollout_batch(g1, policy, [grounded(g1, q)])[0]

@@ -3,7 +3,7 @@
 Each 50 Hz tick, per robot, the controller copies the robot's state into a private ``MjData``,
 reads MuJoCo's joint-space inertia ``M`` (armature included) and bias forces ``h`` (Coriolis,
 centrifugal, gravity), the Jacobians of the pelvis, the feet, the sole corners and the centre of
-mass, and solves one dense QP (``daqp``)::
+mass, and solves one dense QP (``daqp``, through ``wbc_qp``)::
 
     x = [beta (16 per stance foot), qdd (35)]
     min  sum_k w_k |J_k qdd - a_k|^2 + w_beta |beta|^2 + w_qdd |qdd|^2
@@ -77,10 +77,11 @@ steps) the low-gain PD adds joint stiffness and damping toward the reference, wh
 held torque from drifting the robot away (pure torque held open-loop for 20 ms is less robust).
 
 Rate: 50 Hz, the verifier's control rate (the rollout holds each command for 4 physics steps);
-one QP per robot per tick, ~0.45 ms CPU with its assembly and the plan, of which daqp (its dense
-factorisation of the 67-variable QP) is ~0.1-0.15 ms and MuJoCo's forward pieces ~0.03 ms; a 5 s
-clip (10 s simulated with the stance blends) costs ~0.35-0.45 s CPU, of which the 2000 physics
-steps with the held PD are ~0.15 s and the rollout's setup and loop ~0.03 s
+one QP per robot per tick, ~0.5 ms CPU with its assembly and the plan, of which the QP
+(``wbc_qp``: LAPACK's Cholesky of the acceleration cost, then DAQP warm-started from the last
+tick's active set) is ~0.16 ms with its assembly and MuJoCo's forward pieces ~0.03 ms; a 5 s
+clip (10 s simulated with the stance blends) costs ~0.45-0.5 s CPU, of which the 2000 physics
+steps with the held PD are ~0.16 s and the rollout's setup and loop ~0.03 s
 (``benchmarks/wbc_cpu_bench.py``).
 """
 
@@ -89,7 +90,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import daqp
 import mujoco
 import numpy as np
 
@@ -99,6 +99,7 @@ from s3.robot_reference import RobotReference
 
 from s3.policies.base import Policy, PolicyCommand, RobotState
 from s3.policies import wbc_dcm, wbc_footsteps
+from s3.policies.wbc_qp import WholeBodyQP
 from s3.policies.wbc_contacts import (ContactScheduleConfig, contact_phases, contact_schedule,
                                       local_ground, next_touchdown)
 
@@ -338,6 +339,7 @@ class _Robot:
     data: mujoco.MjData
     ref: RobotReference
     kin: _RefKinematics
+    qp: WholeBodyQP
     infeasible: int = 0
     last_tau: np.ndarray | None = None
     delay: int = 0       # frames the reference clock is behind the rollout's
@@ -498,7 +500,6 @@ class WBCPolicy(Policy):
         # Friction-pyramid edges (world frame, floor normal +z), (3, 4).
         self._edges = np.array([[mu, -mu, 0.0, 0.0], [0.0, 0.0, mu, -mu], [1.0, 1.0, 1.0, 1.0]])
         self._robots: list[_Robot] = []
-        self._edge_cache: dict[int, np.ndarray] = {}
         # Per geom pair: 1 a left-foot geom with the floor, 2 a right-foot one, 0 any other.
         self._floor_pair_side = np.zeros((m.ngeom, m.ngeom), dtype=np.int64)
         for side in (0, 1):
@@ -531,7 +532,7 @@ class WBCPolicy(Policy):
         self._task_jac = np.zeros((18, nv))
         self._task_acc = np.zeros(18)
         self._task_w = np.zeros(18)
-        self._qp_cache: dict[int, dict[str, np.ndarray]] = {}
+        self._no_forces = np.zeros((nv, 0))
         self._foot_ids = np.asarray(self.g1.foot_ids)
         # Per foot in its body frame: 4 sole corners, 4 QP contact points, the sole centre.
         self._foot_pts = np.stack([np.concatenate([c, p, c.mean(axis=0, keepdims=True)])
@@ -552,7 +553,8 @@ class WBCPolicy(Policy):
 
     # ------------------------------------------------------------------ reset
     def reset(self, references: list[RobotReference]) -> None:
-        self._robots = [_Robot(data=mujoco.MjData(self.g1.model), ref=r, kin=self._kinematics(r))
+        self._robots = [_Robot(data=mujoco.MjData(self.g1.model), ref=r, kin=self._kinematics(r),
+                               qp=WholeBodyQP(self.g1.model.nv, self.config.w_beta, self._tau_max))
                         for r in references]
 
     def _kinematics(self, ref: RobotReference) -> _RefKinematics:
@@ -903,45 +905,20 @@ class WBCPolicy(Policy):
         gq[6:] -= self._w_joint * acc_j
         hq.flat[::nv + 1] += self._hq_diag
 
-        # Contact forces: f = G beta per corner, (3 nc, 4 nc).
-        nb = 4 * nc
-        qp = self._qp_buffers(nb)
-        H, f, A, bu, bl = qp["H"], qp["f"], qp["A"], qp["bu"], qp["bl"]
+        # Contact forces: generalized forces of the force coefficients, Jc^T G (nv, 4 nc).
         if nc:
-            jtg = jc[:3 * nc].T @ self._edge_blocks(nc)  # (nv, nb)
-            A[:, :nb] = -jtg
-        H[nb:, nb:] = hq
-        f[nb:] = gq
-        # Rows of M qdd - Jc^T G beta = -h: floating base (equality) and actuated (bounds).
-        A[:, nb:] = M
-        bu[nb:nb + 6] = -h[:6]
-        bl[nb:nb + 6] = -h[:6]
-        bu[nb + 6:] = self._tau_max - h[6:]
-        bl[nb + 6:] = -self._tau_max - h[6:]
-        x, _, exitflag, _ = daqp.solve(H, f, A, bu, bl, qp["sense"])
-        if exitflag < 1 or not np.all(np.isfinite(x)):
+            force_map = (jc[:3 * nc].reshape(nc, 3, nv).transpose(0, 2, 1) @ self._edges
+                         ).transpose(1, 0, 2).reshape(nv, 4 * nc)
+        else:
+            force_map = self._no_forces
+        solution = rob.qp.solve(hq, gq, M, h, force_map)
+        if solution is None:
             return None
-        tau = M[6:] @ x[nb:] + h[6:]
+        beta, qdd = solution
+        tau = M[6:] @ qdd + h[6:]
         if nc:
-            tau -= jtg[6:] @ x[:nb]
+            tau -= force_map[6:] @ beta
         return np.minimum(np.maximum(tau, -self._tau_max), self._tau_max)
-
-    def _qp_buffers(self, nb: int) -> dict[str, np.ndarray]:
-        """The QP's arrays for ``nb`` contact-force variables (0, 16 or 32), allocated once:
-        H (nx, nx), f (nx,), A (nv, nx), bu, bl (nb + nv,), sense (nb + nv,) int32, with their
-        constant parts (the force block of H, the force bounds, the constraint kinds) set."""
-        if nb not in self._qp_cache:
-            nv = self.g1.model.nv
-            nx = nb + nv
-            H = np.zeros((nx, nx))
-            H[:nb, :nb] = self.config.w_beta * np.eye(nb)
-            self._qp_cache[nb] = {
-                "H": H, "f": np.zeros(nx), "A": np.zeros((nv, nx)),
-                "bu": np.concatenate([np.full(nb, _INF), np.zeros(nv)]),
-                "bl": np.zeros(nb + nv),
-                "sense": np.concatenate([np.zeros(nb, dtype=np.int32), np.full(6, 5, dtype=np.int32),
-                                         np.zeros(nv - 6, dtype=np.int32)])}
-        return self._qp_cache[nb]
 
     def _capture_swing(self, rob: _Robot, d: mujoco.MjData, s: int, k: int, stance: list[bool],
                        base_shift: np.ndarray, com_xy: np.ndarray, vcom: np.ndarray,
@@ -1097,13 +1074,6 @@ class WBCPolicy(Policy):
         p_des[:2] = wbc_footsteps.keep_clear(p_des[:2], d.xpos[g1.foot_ids[o], :2], lat, side,
                                              cfg.min_step_width, cfg.max_reach)
         return p_des
-
-    def _edge_blocks(self, nc: int) -> np.ndarray:
-        """(3 nc, 4 nc) block-diagonal friction-pyramid edges of ``nc`` contact points (cached:
-        nc is 4 or 8)."""
-        if nc not in self._edge_cache:
-            self._edge_cache[nc] = np.kron(np.eye(nc), self._edges)
-        return self._edge_cache[nc]
 
     def _touching(self, d: mujoco.MjData, world: np.ndarray) -> list[bool]:
         """Per foot: a collision geom of it touches the floor, or its lowest sole corner (of
