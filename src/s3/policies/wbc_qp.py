@@ -44,6 +44,7 @@ class WholeBodyQP:
         self._nv = nv
         self._beta_scale = 1.0 / np.sqrt(w_beta)    # beta = u_beta * _beta_scale
         self._tau_max = np.asarray(tau_max, dtype=float)
+        self._factor = np.zeros((nv, nv))
         self._models: dict[int, daqp.Model] = {}
         self._rows: dict[int, np.ndarray] = {}      # (nv, nb + nv) least-distance rows, reused
         self._upper: dict[int, np.ndarray] = {}
@@ -59,10 +60,12 @@ class WholeBodyQP:
         (symmetric); bias (nv,) N / N m: h; force_map (nv, nb): Jc^T G, generalized forces of the
         force coefficients (nb = 0 without stance feet)."""
         nv, nb = self._nv, force_map.shape[1]
-        chol, info = lapack.dpotrf(hq, lower=1, clean=1)       # L, hq = L L'
+        # U = L' in place in a buffer (its transpose is Fortran-ordered: LAPACK copies nothing).
+        self._factor[:] = hq
+        upper_factor, info = lapack.dpotrf(self._factor.T, lower=0, clean=1, overwrite_a=1)
         if info != 0:
             return None
-        chol_inv, info = lapack.dtrtri(chol, lower=1)           # L^-1
+        u_inv, info = lapack.dtrtri(upper_factor, lower=0, overwrite_c=1)   # U^-1 = L^-T
         if info != 0:
             return None
         if nb not in self._rows:
@@ -73,8 +76,8 @@ class WholeBodyQP:
         # (DAQP's workspace may point into these arrays: they live as long as it does.)
         rows, upper, lower, f = self._rows[nb], self._upper[nb], self._lower[nb], self._cost[nb]
         np.multiply(force_map, -self._beta_scale, out=rows[:, :nb])
-        np.matmul(mass, chol_inv.T, out=rows[:, nb:])          # M L^-T
-        np.matmul(chol_inv, gq, out=f[nb:])
+        np.matmul(mass, u_inv, out=rows[:, nb:])                 # M L^-T
+        np.matmul(gq, u_inv, out=f[nb:])                         # L^-1 gq
         upper[nb:nb + _FLOATING] = -bias[:_FLOATING]
         lower[nb:nb + _FLOATING] = -bias[:_FLOATING]
         np.subtract(self._tau_max, bias[_FLOATING:], out=upper[nb + _FLOATING:])
@@ -92,5 +95,5 @@ class WholeBodyQP:
         if exitflag < 1 or not math.isfinite(u.sum()):   # (a NaN or inf makes the sum one)
             del self._models[nb]      # no warm start from a failed solve's active set
             return None
-        qdd = chol_inv.T @ u[nb:]
+        qdd = u_inv @ u[nb:]
         return u[:nb] * self._beta_scale, qdd
