@@ -385,21 +385,22 @@ def _hull(pts: np.ndarray) -> np.ndarray:
     return np.array(half(p) + half(p[::-1]))
 
 
-def _edge_vectors(h: np.ndarray) -> np.ndarray:
-    """(n, 2) the edges of polygon ``h`` (n, 2): vertex i to vertex i + 1 (cyclic)."""
-    return np.concatenate((h[1:], h[:1])) - h
+def _edges_of(h: list[list[float]]) -> list[tuple[float, float]]:
+    """The edges of polygon ``h`` (n vertices (x, y)): vertex i to vertex i + 1 (cyclic)."""
+    n = len(h)
+    return [(h[(i + 1) % n][0] - h[i][0], h[(i + 1) % n][1] - h[i][1]) for i in range(n)]
 
 
-def _ccw_polygon(pts: np.ndarray, order: tuple[int, ...] | None) -> np.ndarray | None:
+def _ccw_polygon(pts: np.ndarray, order: tuple[int, ...] | None) -> list[list[float]] | None:
     """``pts`` (n, 2) in the order ``order`` when that is a strictly convex counter-clockwise
-    polygon, else None."""
+    polygon (as vertices (x, y)), else None."""
     if order is None or len(order) != len(pts):
         return None
-    h = pts[list(order)]
-    e = _edge_vectors(h)
-    nxt = np.concatenate((e[1:], e[:1]))
-    turn = e[:, 0] * nxt[:, 1] - e[:, 1] * nxt[:, 0]
-    return h if (turn > 1e-12).all() else None
+    h = pts[list(order)].tolist()
+    e = _edges_of(h)
+    n = len(e)
+    turns = (e[i][0] * e[(i + 1) % n][1] - e[i][1] * e[(i + 1) % n][0] for i in range(n))
+    return h if all(t > 1e-12 for t in turns) else None
 
 
 def _into_hull(x: np.ndarray, pts: np.ndarray, margin: float,
@@ -407,26 +408,32 @@ def _into_hull(x: np.ndarray, pts: np.ndarray, margin: float,
     """``x`` moved to the nearest point of the convex hull of ``pts`` shrunk by ``margin``
     (vertices pulled that far towards the centroid), unchanged when it lies inside. ``order``:
     the indices that list ``pts`` counter-clockwise around their hull when the caller knows them
-    (a sole's corners; checked, the hull is computed when they are not)."""
+    (a sole's corners; checked, the hull is computed when they are not). (Plain floats: a sole
+    has 4 corners, and numpy's per-call cost made this 60 us a tick.)"""
     h = _ccw_polygon(pts, order)
     if h is None:
-        h = _hull(pts)
+        h = _hull(pts).tolist()
     if len(h) < 3:
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         return np.clip(x, lo, hi)
     if margin > 0.0:
-        c = h.mean(axis=0)
-        r = h - c
+        v = np.array(h)
+        c = v.mean(axis=0)
+        r = v - c
         n = np.linalg.norm(r, axis=1, keepdims=True)
-        h = c + r * np.maximum(n - margin, 0.0) / np.maximum(n, 1e-9)
-    e = _edge_vectors(h)
-    rel = x - h
-    cross = e[:, 0] * rel[:, 1] - e[:, 1] * rel[:, 0]
-    if (cross >= 0.0).all():
+        h = (c + r * np.maximum(n - margin, 0.0) / np.maximum(n, 1e-9)).tolist()
+    e = _edges_of(h)
+    px, py = float(x[0]), float(x[1])
+    if all(ex * (py - ay) - ey * (px - ax) >= 0.0 for (ax, ay), (ex, ey) in zip(h, e)):
         return x
-    t = np.minimum(np.maximum((rel * e).sum(axis=1) / np.maximum((e * e).sum(axis=1), 1e-12), 0.0), 1.0)
-    proj = h + t[:, None] * e
-    return proj[np.argmin(((proj - x) ** 2).sum(axis=1))]
+    best, nearest = math.inf, (px, py)
+    for (ax, ay), (ex, ey) in zip(h, e):
+        t = min(max(((px - ax) * ex + (py - ay) * ey) / max(ex * ex + ey * ey, 1e-12), 0.0), 1.0)
+        qx, qy = ax + t * ex, ay + t * ey
+        dist = (qx - px) * (qx - px) + (qy - py) * (qy - py)
+        if dist < best:
+            best, nearest = dist, (qx, qy)
+    return np.array(nearest)
 
 
 def _steady(phase: np.ndarray, window: int) -> np.ndarray:
@@ -500,18 +507,15 @@ class WBCPolicy(Policy):
         # Friction-pyramid edges (world frame, floor normal +z), (3, 4).
         self._edges = np.array([[mu, -mu, 0.0, 0.0], [0.0, 0.0, mu, -mu], [1.0, 1.0, 1.0, 1.0]])
         self._robots: list[_Robot] = []
-        # Per geom pair: 1 a left-foot geom with the floor, 2 a right-foot one, 0 any other.
-        self._floor_pair_side = np.zeros((m.ngeom, m.ngeom), dtype=np.int64)
-        for side in (0, 1):
-            for g in self.g1.foot_geom_ids[side]:
-                self._floor_pair_side[g, self.g1.floor_geom_id] = 1 + side
-                self._floor_pair_side[self.g1.floor_geom_id, g] = 1 + side
         # m, height of each foot's body origin above the floor when its sole lies flat on it.
         self._flat_height = [float(-c[:, 2].min()) for c in self._corners]
         self._tau_max = np.asarray(g1_spec.EFFORT_LIMIT, dtype=float)
         self._kp_pd = self.config.pd_gain_fraction * np.asarray(g1_spec.KP, dtype=float)
         self._kd_pd = self.config.pd_gain_fraction * np.asarray(g1_spec.KD, dtype=float)
         nv = m.nv
+        if not np.allclose(m.opt.gravity, (0.0, 0.0, -wbc_dcm.GRAVITY)):
+            raise ValueError(f"wbc's pendulum model assumes gravity {wbc_dcm.GRAVITY} m/s^2 along -z; "
+                             f"the model's is {m.opt.gravity}")
         if not (np.array_equal(self.g1.dof_adr, np.arange(6, nv)) and nv == 6 + 29
                 and np.array_equal(self.g1.qpos_adr, np.arange(7, m.nq)) and m.nq == 7 + 29):
             raise ValueError("wbc expects the free joint followed by the 29 actuated joints in "
@@ -669,13 +673,12 @@ class WBCPolicy(Policy):
     def _forward(self, d: mujoco.MjData) -> None:
         """The parts of MuJoCo's forward pass the QP reads, bit for bit what mj_fwdPosition and
         mj_fwdVelocity compute for them, without the constraint assembly (a third of their
-        cost): body poses, the CoM, the joint-space inertia (armature included) into ``self._M``,
-        the contacts and the bias forces ``qfrc_bias``."""
+        cost): body poses, the CoM, the joint-space inertia (armature included) into ``self._M``
+        and the bias forces ``qfrc_bias``."""
         m = self.g1.model
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
         mujoco.mj_crb(m, d)
-        mujoco.mj_collision(m, d)
         mujoco.mj_comVel(m, d)
         mujoco.mj_rne(m, d, 0, d.qfrc_bias)
         mujoco.mj_fullM(m, d, self._M)
@@ -718,8 +721,8 @@ class WBCPolicy(Policy):
         com = d.subtree_com[g1.pelvis_id].copy()
         mujoco.mj_jacSubtreeCom(m, d, self._jcom, g1.pelvis_id)
         return _Tick(qvel=qvel, h=d.qfrc_bias.copy(), foot_pos=foot_pos, world=world,
-                     touching=self._touching(d, world), com=com, vcom=self._jcom @ qvel,
-                     omega=np.sqrt(9.81 / max(float(com[2]), 0.3)),
+                     touching=self._touching(world), com=com, vcom=self._jcom @ qvel,
+                     omega=wbc_dcm.omega_of(float(com[2])),
                      rot_pelvis=xmat[g1.pelvis_id].reshape(3, 3))
 
     def _stance_feet(self, rob: _Robot, tick: _Tick, k: int) -> tuple[list[bool], np.ndarray | None]:
@@ -859,7 +862,7 @@ class WBCPolicy(Policy):
         if support and cfg.dcm_gain > 0.0:
             # Horizontal: divergent-component-of-motion control (LIPM). xi = c + v / omega; the
             # CoP that drives xi to its target, clamped into the support box, sets c_ddot.
-            omega = np.sqrt(9.81 / max(com[2] - float(lo3[2]), 0.3))
+            omega = wbc_dcm.omega_of(float(com[2] - lo3[2]))
             xi = com[:2] + vcom[:2] / omega
             cop = xi + cfg.dcm_gain * (xi - com_des[:2])
             if cfg.planner:
@@ -940,7 +943,7 @@ class WBCPolicy(Policy):
             if cfg.swing_from_dcm:
                 # Place the foot where the reference places it relative to its own DCM.
                 z_ref = max(float(kin.com[k, 2] - kin.ground), 0.3)
-                xi_ref = kin.com[k, :2] + kin.com_vel[k, :2] / np.sqrt(9.81 / z_ref)
+                xi_ref = kin.com[k, :2] + kin.com_vel[k, :2] / wbc_dcm.omega_of(z_ref)
                 target = kin.foot_pos[k, s, :2] - xi_ref + xi
                 corr = np.clip(target - p_des[:2], -cfg.max_step_shift, cfg.max_step_shift)
                 p_des[:2] += cfg.step_gain * corr
@@ -1075,14 +1078,10 @@ class WBCPolicy(Policy):
                                              cfg.min_step_width, cfg.max_reach)
         return p_des
 
-    def _touching(self, d: mujoco.MjData, world: np.ndarray) -> list[bool]:
-        """Per foot: a collision geom of it touches the floor, or its lowest sole corner (of
-        ``world`` (2, 9, 3), this tick's foot points) is within ``touch_margin`` of it."""
-        touch = [False, False]
-        if d.ncon:
-            # One table lookup over the contact list: 1 a left-foot/floor pair, 2 a right one.
-            pairs = d.contact.geom[:d.ncon]
-            codes = self._floor_pair_side[pairs[:, 0], pairs[:, 1]].tolist()
-            touch = [1 in codes, 2 in codes]
-        low = world[:, :4, 2].min(axis=1) < self.config.touch_margin
-        return [touch[0] or bool(low[0]), touch[1] or bool(low[1])]
+    def _touching(self, world: np.ndarray) -> list[bool]:
+        """Per foot: its lowest sole corner (of ``world`` (2, 9, 3), this tick's foot points) is
+        within ``touch_margin`` of the floor. (Kinematic, as on the robot, which senses no
+        contact: the floor is the plane z = 0 of the model.)"""
+        z = world[:, :4, 2].tolist()
+        margin = self.config.touch_margin
+        return [min(z[0]) < margin, min(z[1]) < margin]

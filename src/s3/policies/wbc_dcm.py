@@ -14,15 +14,20 @@ Tracking it with e = xi - xi_ref, e_dot = -k omega e, needs the CoP p = p_ref + 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.signal import lfilter
 
-GRAVITY = 9.81   # m/s^2
+GRAVITY = 9.81   # m/s^2, the G1 model's (WBCPolicy refuses a model with another)
 MIN_COM_HEIGHT = 0.3   # m, floor of the pendulum length (omega stays finite in a deep squat)
 
 
 def omega_of(com_height: np.ndarray | float) -> np.ndarray | float:
-    """1/s, the LIPM's natural frequency sqrt(g / z) for a CoM ``com_height`` m above the CoP."""
+    """1/s, the LIPM's natural frequency sqrt(g / z) for a CoM ``com_height`` m above the CoP
+    (a float gives a float, at a tenth of numpy's per-call cost)."""
+    if isinstance(com_height, float):
+        return math.sqrt(GRAVITY / max(com_height, MIN_COM_HEIGHT))
     return np.sqrt(GRAVITY / np.maximum(com_height, MIN_COM_HEIGHT))
 
 
