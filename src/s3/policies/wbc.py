@@ -448,9 +448,9 @@ def _steady(phase: np.ndarray, window: int) -> np.ndarray:
 def _rotation_vector(rot: np.ndarray) -> np.ndarray:
     """(3,) rad, axis times angle of the rotation matrix ``rot`` (3, 3) (MuJoCo's conversions:
     the controller calls this twice a tick, scipy's Rotation costs ~0.3 ms a call)."""
-    quat = np.zeros(4)
-    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(rot).reshape(9))
-    vel = np.zeros(3)
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, rot.reshape(9))   # (reshape copies only a non-contiguous rot)
+    vel = np.empty(3)
     mujoco.mju_quat2Vel(vel, quat, 1.0)
     return vel
 
@@ -1008,7 +1008,7 @@ class WBCPolicy(Policy):
             offsets.append(nominal)
         later = np.maximum(kin.phase[idx] - kin.upcoming[k], 0)
         cop = wbc_dcm.planned_cop(kin.foothold_centre[idx], kin.foothold_share[idx], later,
-                                  np.stack(offsets), yaw, 1.0 - cfg.offset_decay,
+                                  np.array(offsets), yaw, 1.0 - cfg.offset_decay,
                                   1.0 - cfg.offset_decay_lateral, kin.com[idx, :2])
         if stance[0] or stance[1]:
             cop[:, 0] = (self._world[:, 8, :2].mean(axis=0) if stance[0] and stance[1]
