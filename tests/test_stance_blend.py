@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from s3 import g1_spec
+from s3 import stance_blend
 from s3.stance_blend import held_to, sole_clearance, with_stance_blends
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / "helpers"))
@@ -94,3 +95,17 @@ def test_one_sided_blends(g1, blend_in, blend_out):
     r = tl.reference
     soles = sole_clearance(g1, r.joint_pos, r.base_pos, r.base_quat)
     assert np.abs(soles).max() < 1e-6
+
+
+def test_sole_clearance_of_the_capsule_feet_equals_mujocos_distance(g1, monkeypatch):
+    # The closed form for capsules over the level floor is what mj_geomDistance computes.
+    rng = np.random.default_rng(0)
+    t = 40
+    q = np.asarray(g1_spec.DEFAULT_STANCE) + rng.normal(scale=0.3, size=(t, 29))
+    pos = np.column_stack([rng.normal(size=(t, 2)), rng.uniform(0.3, 1.0, size=t)])
+    quat = rng.normal(size=(t, 4))
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    closed_form = sole_clearance(g1, q, pos, quat)
+    monkeypatch.setattr(stance_blend, "_capsules_over_level_floor", lambda *args: False)
+    np.testing.assert_array_equal(closed_form, sole_clearance(g1, q, pos, quat))
+    assert closed_form.min() < 0.0 < closed_form.max()    # poses below and above the floor

@@ -51,23 +51,52 @@ class ExecutedTimeline:
 
 
 def sole_clearance(g1: G1Model, joint_pos: np.ndarray, base_pos: np.ndarray,
-                   base_quat: np.ndarray) -> np.ndarray:
+                   base_quat: np.ndarray, data: mujoco.MjData | None = None) -> np.ndarray:
     """(T,) m, height above the floor of the lowest sole point (both feet's collision geoms;
     negative: below the floor) of the poses joint_pos (T, 29) rad, base_pos (T, 3) m,
-    base_quat (T, 4) w, x, y, z."""
+    base_quat (T, 4) w, x, y, z. ``data``: scratch ``MjData`` of ``g1.model`` to reuse (making
+    one costs more than a blend's forward kinematics)."""
     model = g1.model
-    data = mujoco.MjData(model)
-    fromto = np.zeros(6)
+    data = mujoco.MjData(model) if data is None else data
     geoms = [g for side in g1.foot_geom_ids for g in side]
-    out = np.zeros(joint_pos.shape[0])
-    for k in range(joint_pos.shape[0]):
-        data.qpos[0:3] = base_pos[k]
-        data.qpos[3:7] = base_quat[k]
-        data.qpos[g1.qpos_adr] = joint_pos[k]
-        mujoco.mj_kinematics(model, data)
-        out[k] = min(mujoco.mj_geomDistance(model, data, g, g1.floor_geom_id, 10.0, fromto)
-                     for g in geoms)
-    return out
+    t = joint_pos.shape[0]
+    if not _capsules_over_level_floor(g1, geoms):
+        fromto = np.zeros(6)
+        out = np.zeros(t)
+        for k in range(t):
+            _pose(g1, data, joint_pos[k], base_pos[k], base_quat[k])
+            out[k] = min(mujoco.mj_geomDistance(model, data, g, g1.floor_geom_id, 10.0, fromto)
+                         for g in geoms)
+        return out
+    # Capsules over the plane z = 0: a capsule's lowest point is its lower end cap, centre
+    # height -+ half-length times its axis' z, less the radius (what mj_geomDistance gives).
+    centre_z = np.zeros((t, len(geoms)))
+    axis_z = np.zeros((t, len(geoms)))
+    for k in range(t):
+        _pose(g1, data, joint_pos[k], base_pos[k], base_quat[k])
+        centre_z[k] = data.geom_xpos[geoms, 2]
+        axis_z[k] = data.geom_xmat[geoms, 8]
+    radius, half = model.geom_size[geoms, 0], model.geom_size[geoms, 1]
+    ends = np.minimum(centre_z + half * axis_z, centre_z - half * axis_z)
+    return (ends - radius).min(axis=1)
+
+
+def _pose(g1: G1Model, data: mujoco.MjData, joint_pos: np.ndarray, base_pos: np.ndarray,
+          base_quat: np.ndarray) -> None:
+    """``data``'s body and geom poses at one pose (forward kinematics only)."""
+    data.qpos[0:3] = base_pos
+    data.qpos[3:7] = base_quat
+    data.qpos[g1.qpos_adr] = joint_pos
+    mujoco.mj_kinematics(g1.model, data)
+
+
+def _capsules_over_level_floor(g1: G1Model, geoms: list[int]) -> bool:
+    """Whether every geom of ``geoms`` is a capsule and the floor the plane z = 0."""
+    model, floor = g1.model, g1.floor_geom_id
+    return (all(model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE for g in geoms)
+            and model.geom_type[floor] == mujoco.mjtGeom.mjGEOM_PLANE
+            and model.geom_bodyid[floor] == 0 and not model.geom_pos[floor].any()
+            and np.array_equal(model.geom_quat[floor], [1.0, 0.0, 0.0, 0.0]))
 
 
 def _yaw_quat(quat_wxyz: np.ndarray) -> np.ndarray:
@@ -82,19 +111,20 @@ def _cosine(n: int) -> np.ndarray:
 
 
 def _blend(g1: G1Model, q0: np.ndarray, q1: np.ndarray, p0: np.ndarray, p1: np.ndarray,
-           r0: np.ndarray, r1: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+           r0: np.ndarray, r1: np.ndarray, n: int, data: mujoco.MjData
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """n frames strictly between pose 0 and pose 1 (joints (29,) rad, pelvis (3,) m and (4,)
     wxyz): joints and horizontal pelvis linear, orientation slerped, all on the cosine profile;
     pelvis height such that the lowest sole point is at the clearance interpolated between the
-    two poses'. Returns (n, 29), (n, 3), (n, 4)."""
+    two poses' (``data``: scratch for the forward kinematics). Returns (n, 29), (n, 3), (n, 4)."""
     w = _cosine(n)[:, None]
     slerp = Slerp([0.0, 1.0], Rotation.from_quat(np.stack([r0, r1]), scalar_first=True))
     q = q0 + (q1 - q0) * w
     p = p0 + (p1 - p0) * w
     r = slerp(w[:, 0]).as_quat(scalar_first=True)
-    ends = sole_clearance(g1, np.stack([q0, q1]), np.stack([p0, p1]), np.stack([r0, r1]))
+    ends = sole_clearance(g1, np.stack([q0, q1]), np.stack([p0, p1]), np.stack([r0, r1]), data)
     wanted = ends[0] + (ends[1] - ends[0]) * w[:, 0]
-    p[:, 2] += wanted - sole_clearance(g1, q, p, r)  # clearance moves 1:1 with pelvis height
+    p[:, 2] += wanted - sole_clearance(g1, q, p, r, data)  # clearance moves 1:1 with pelvis height
     return q, p, r
 
 
@@ -113,9 +143,10 @@ def with_stance_blends(ref: RobotReference, g1: G1Model,
     stand_start = np.array([ref.base_pos[0, 0], ref.base_pos[0, 1], height])
     stand_end = np.array([ref.base_pos[-1, 0], ref.base_pos[-1, 1], height])
     yaw0, yaw1 = _yaw_quat(ref.base_quat[0]), _yaw_quat(ref.base_quat[-1])
+    data = mujoco.MjData(g1.model)
     if n_in:
         q, p, r = _blend(g1, stance, ref.joint_pos[0], stand_start, ref.base_pos[0], yaw0,
-                         ref.base_quat[0], n_in)
+                         ref.base_quat[0], n_in, data)
         parts_q += [stance[None], q]
         parts_p += [stand_start[None], p]
         parts_r += [yaw0[None], r]
@@ -126,7 +157,7 @@ def with_stance_blends(ref: RobotReference, g1: G1Model,
     phases.append(np.ones(ref.num_frames, dtype=np.int64))
     if n_out:
         q, p, r = _blend(g1, ref.joint_pos[-1], stance, ref.base_pos[-1], stand_end,
-                         ref.base_quat[-1], yaw1, n_out)
+                         ref.base_quat[-1], yaw1, n_out, data)
         parts_q += [q, stance[None]]
         parts_p += [p, stand_end[None]]
         parts_r += [r, yaw1[None]]
