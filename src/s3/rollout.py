@@ -19,6 +19,7 @@ controller is judged behind, and the bridge executes exactly these frames with t
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -151,7 +152,7 @@ def rollout_batch(g1: G1Model, policy: Policy, references: list[RobotReference],
                 for _ in range(substeps):
                     d.ctrl[u_at] = pd_torque(cmd, d.qpos[q_at], d.qvel[v_at])
                     mujoco.mj_step(g1.model, d)
-            if not np.isfinite(d.qpos).all():
+            if not math.isfinite(d.qpos.sum()):   # a NaN or inf anywhere makes the sum one
                 active[i] = False
                 length[i] = k + 1
     cpu = (time.process_time() - t0) / max(b, 1)

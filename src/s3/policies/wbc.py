@@ -557,13 +557,16 @@ class WBCPolicy(Policy):
 
     # ------------------------------------------------------------------ reset
     def reset(self, references: list[RobotReference]) -> None:
-        self._robots = [_Robot(data=mujoco.MjData(self.g1.model), ref=r, kin=self._kinematics(r),
-                               qp=WholeBodyQP(self.g1.model.nv, self.config.w_beta, self._tau_max))
-                        for r in references]
+        self._robots = []
+        for r in references:
+            data = mujoco.MjData(self.g1.model)   # (each tick writes its whole state before use)
+            self._robots.append(_Robot(data=data, ref=r, kin=self._kinematics(r, data),
+                                       qp=WholeBodyQP(self.g1.model.nv, self.config.w_beta,
+                                                      self._tau_max)))
 
-    def _kinematics(self, ref: RobotReference) -> _RefKinematics:
+    def _kinematics(self, ref: RobotReference, d: mujoco.MjData) -> _RefKinematics:
+        """The reference's kinematics and contact schedule, once per rollout (``d``: scratch)."""
         g1, m, cfg = self.g1, self.g1.model, self.config
-        d = mujoco.MjData(m)
         t = ref.num_frames
         com = np.zeros((t, 3))
         foot_pos = np.zeros((t, 2, 3))
