@@ -58,8 +58,9 @@ that correction saturates, the foothold is still kept behind and outside the pre
 straight path from where it lifted off that arrives at the touchdown, under a height bump of
 the reference's swing height that is back on the floor at ``swing_land`` of the swing and
 below it by the touchdown (the foot lands on time). In the simulation
-a foot is a stance foot when the schedule says so AND it touches (or is within ``touch_margin``
-of) the floor; a foot the schedule releases stays planted while the other has not landed.
+a foot is a stance foot when the schedule says so AND its lowest sole corner is within
+``touch_margin`` of the floor (kinematic, as on the robot, which senses no contact); a foot the
+schedule releases stays planted while the other has not landed.
 
 The older design (``planner=False``, ``schedule=None``): the CoM target is the actual sole
 centres weighted by the weight shares the schedule previews (``com_lookahead``); swing feet
@@ -77,11 +78,11 @@ steps) the low-gain PD adds joint stiffness and damping toward the reference, wh
 held torque from drifting the robot away (pure torque held open-loop for 20 ms is less robust).
 
 Rate: 50 Hz, the verifier's control rate (the rollout holds each command for 4 physics steps);
-one QP per robot per tick, ~0.5 ms CPU with its assembly and the plan, of which the QP
+one QP per robot per tick, ~0.45 ms CPU with its assembly and the plan, of which the QP
 (``wbc_qp``: LAPACK's Cholesky of the acceleration cost, then DAQP warm-started from the last
 tick's active set) is ~0.16 ms with its assembly and MuJoCo's forward pieces ~0.03 ms; a 5 s
-clip (10 s simulated with the stance blends) costs ~0.45-0.5 s CPU, of which the 2000 physics
-steps with the held PD are ~0.16 s and the rollout's setup and loop ~0.03 s
+clip (10 s simulated with the stance blends) costs ~0.4 s CPU, of which the 2000 physics
+steps with the held PD are ~0.15-0.18 s and the rollout's setup and loop ~0.04 s
 (``benchmarks/wbc_cpu_bench.py``).
 """
 
@@ -130,7 +131,8 @@ class WBCConfig:
         pd_gain_fraction: fraction of SONIC's kp/kd used for the low-gain PD around the reference.
         contact_height: m, reference foot within this of its ground counts as contact.
         contact_speed: m/s, reference foot slower than this counts as contact.
-        touch_margin: m, a simulated sole this close to the floor counts as touching.
+        touch_margin: m, a simulated sole whose lowest corner is this close to the floor counts as
+            touching.
         fallback_gain_fraction: fraction of SONIC's kp/kd of the PD used when the QP fails.
         fallback_hold_ticks: a failed QP first reuses the last good QP torque (with the
             low-gain PD) for up to this many ticks in a row, then falls back to the stiff PD.
