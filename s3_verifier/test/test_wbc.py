@@ -87,6 +87,16 @@ def test_unfollowable_reference_ends_in_a_clean_outcome(g1):
     assert res.verdict.fallen or not res.verdict.tracked
 
 
+def test_refuses_a_model_whose_gravity_is_not_the_pendulums(g1):
+    saved = g1.model.opt.gravity.copy()
+    g1.model.opt.gravity[:] = (0.0, 0.0, -3.71)     # Mars
+    try:
+        with pytest.raises(ValueError, match="gravity"):
+            WBCPolicy(g1)
+    finally:
+        g1.model.opt.gravity[:] = saved
+
+
 def test_failed_qp_falls_back_to_pd_and_is_counted(g1, monkeypatch):
     class FailingWorkspace:     # DAQP's workspace, answering every solve with a failure
         def setup(self, H, *args):
