@@ -20,9 +20,10 @@ from s3.errors import S3Error
 
 NOT_YET = (
     ("real captures at human walking speed with the base within 0.3 m under the whole-body "
-     "controller (it walks CMU 07_01 upright but up to 1.6 m behind; runs and jumps fall; "
-     "./s3 bench verdict)", "issue 13"),
-    ("rollout CPU at most 0.3 s (the median is 0.37 s; ./s3 bench wbc_cpu)", "issue 13"),
+     "controller (it walks CMU 07_01 upright but 1.1 m behind, 16_27 under position matching "
+     "1.6 m behind; runs and jumps fall; ./s3 bench verdict)", "issue 13"),
+    ("rollout CPU at most 0.3 s (the median is 0.31-0.33 s on a 2-core machine; "
+     "./s3 bench wbc_cpu)", "issue 13"),
 )
 
 
