@@ -103,7 +103,11 @@ def test_s3_console_starts_the_graph_and_serves_a_session_on_the_sim(tmp_path, h
                 assert proc.poll() is None and time.monotonic() < deadline, "".join(lines)[-4000:]
                 time.sleep(0.2)
         assert any("no graph runs here; starting ./s3 up" in line for line in lines)
-        state = asyncio.run(_session(f"ws://127.0.0.1:{port}/ws", deadline))
+        try:
+            state = asyncio.run(_session(f"ws://127.0.0.1:{port}/ws", deadline))
+        except (TimeoutError, asyncio.TimeoutError) as exc:   # name what the graph last said
+            raise AssertionError("the page served no finished request in time; the console's "
+                                 "last output:\n" + "".join(lines)[-6000:]) from exc
         request = state["requests"][0]
         assert request["state"] == "done", (request, "".join(lines)[-4000:])
         assert len(request["rows"]) == 2 and request["chosen"][0] == 0  # two retargeters
