@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import signal
 import sys
+import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
 
@@ -457,8 +458,27 @@ def _decode_clip(msg: ClipStream) -> tuple:
         return None, "", str(exc)
 
 
+_STOP_REQUESTED = threading.Event()
+"""Set by ``_interrupt``: Ctrl-C or SIGTERM asked the process to stop."""
+
+
 def _interrupt(signum, frame) -> None:
+    _STOP_REQUESTED.set()
     raise KeyboardInterrupt
+
+
+def _spin(executor: SingleThreadedExecutor) -> None:
+    """Spin until Ctrl-C / SIGTERM or an external shutdown. ``_interrupt`` raises in whatever
+    Python code runs when the signal lands; inside rclpy's C++ message conversion (a
+    subscription's ``take_message``) pybind11 turns that into a RuntimeError, which after a
+    stop request is the same stop (it left a traceback at the demo's shutdown)."""
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RuntimeError:
+        if not _STOP_REQUESTED.is_set():
+            raise
 
 
 def main(args: list[str] | None = None) -> int:
@@ -478,9 +498,7 @@ def main(args: list[str] | None = None) -> int:
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        _spin(executor)
     finally:
         node.stop()
         node.destroy_node()
