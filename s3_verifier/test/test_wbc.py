@@ -97,6 +97,18 @@ def test_refuses_a_model_whose_gravity_is_not_the_pendulums(g1):
         g1.model.opt.gravity[:] = saved
 
 
+def test_refuses_a_floor_that_is_not_the_plane_z0(g1):
+    assert g1.floor_is_plane_z0()
+    floor = g1.floor_geom_id
+    g1.model.geom_pos[floor, 2] = 0.05       # a raised floor: touch heights measured from z = 0
+    try:
+        assert not g1.floor_is_plane_z0()
+        with pytest.raises(ValueError, match="plane z = 0"):
+            WBCPolicy(g1)
+    finally:
+        g1.model.geom_pos[floor, 2] = 0.0
+
+
 def test_failed_qp_falls_back_to_pd_and_is_counted(g1, monkeypatch):
     class FailingWorkspace:     # DAQP's workspace, answering every solve with a failure
         def setup(self, H, *args):

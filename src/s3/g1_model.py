@@ -112,6 +112,14 @@ class G1Model:
         """(29,) rad/s, body joint speeds, MuJoCo order."""
         return data.qvel[self.dof_adr].copy()
 
+    def floor_is_plane_z0(self) -> bool:
+        """Whether the floor is the horizontal plane z = 0 of the world (what the loader adds;
+        an MJCF's own plane may lie elsewhere), which kinematic floor checks assume."""
+        model, floor = self.model, self.floor_geom_id
+        return (model.geom_type[floor] == mujoco.mjtGeom.mjGEOM_PLANE
+                and model.geom_bodyid[floor] == 0 and not model.geom_pos[floor].any()
+                and np.array_equal(model.geom_quat[floor], [1.0, 0.0, 0.0, 0.0]))
+
     def feet_in_contact(self, data: mujoco.MjData) -> tuple[bool, bool]:
         """Whether each foot (left, right) touches the floor in ``data``'s current contacts."""
         touching = [False, False]

@@ -92,11 +92,8 @@ def _pose(g1: G1Model, data: mujoco.MjData, joint_pos: np.ndarray, base_pos: np.
 
 def _capsules_over_level_floor(g1: G1Model, geoms: list[int]) -> bool:
     """Whether every geom of ``geoms`` is a capsule and the floor the plane z = 0."""
-    model, floor = g1.model, g1.floor_geom_id
-    return (all(model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE for g in geoms)
-            and model.geom_type[floor] == mujoco.mjtGeom.mjGEOM_PLANE
-            and model.geom_bodyid[floor] == 0 and not model.geom_pos[floor].any()
-            and np.array_equal(model.geom_quat[floor], [1.0, 0.0, 0.0, 0.0]))
+    return (all(g1.model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE for g in geoms)
+            and g1.floor_is_plane_z0())
 
 
 def _yaw_quat(quat_wxyz: np.ndarray) -> np.ndarray:

@@ -106,7 +106,6 @@ from s3.policies.wbc_contacts import (ContactScheduleConfig, contact_phases, con
 
 _LEGS = np.arange(0, 12)
 _UPPER = np.arange(12, 29)
-_INF = 1e20
 # The QP's contact points of a sole (``_sole_corners``: x0y0, x0y1, x1y0, x1y1 in the foot frame),
 # listed counter-clockwise seen from above.
 _SOLE_CCW = (0, 2, 3, 1)
@@ -515,6 +514,8 @@ class WBCPolicy(Policy):
         self._kp_pd = self.config.pd_gain_fraction * np.asarray(g1_spec.KP, dtype=float)
         self._kd_pd = self.config.pd_gain_fraction * np.asarray(g1_spec.KD, dtype=float)
         nv = m.nv
+        if not self.g1.floor_is_plane_z0():   # the kinematic touch test measures from z = 0
+            raise ValueError("wbc expects the floor to be the plane z = 0")
         if not np.allclose(m.opt.gravity, (0.0, 0.0, -wbc_dcm.GRAVITY)):
             raise ValueError(f"wbc's pendulum model assumes gravity {wbc_dcm.GRAVITY} m/s^2 along -z; "
                              f"the model's is {m.opt.gravity}")
