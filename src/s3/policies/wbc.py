@@ -948,8 +948,8 @@ class WBCPolicy(Policy):
             xi = com_xy + vcom[:2] / omega_pre
             if cfg.swing_from_dcm:
                 # Place the foot where the reference places it relative to its own DCM.
-                z_ref = max(float(kin.com[k, 2] - kin.ground), 0.3)
-                xi_ref = kin.com[k, :2] + kin.com_vel[k, :2] / wbc_dcm.omega_of(z_ref)
+                omega_ref = wbc_dcm.omega_of(float(kin.com[k, 2] - kin.ground))
+                xi_ref = kin.com[k, :2] + kin.com_vel[k, :2] / omega_ref
                 target = kin.foot_pos[k, s, :2] - xi_ref + xi
                 corr = np.clip(target - p_des[:2], -cfg.max_step_shift, cfg.max_step_shift)
                 p_des[:2] += cfg.step_gain * corr
